@@ -1,0 +1,6 @@
+"""The object boundary regime: bodies that feel the flow."""
+
+from .base import AbstractBody as AbstractBody, StabilityRates as StabilityRates
+from .contact import Ground as Ground
+from .leaves import Leaves as Leaves, leaf_template as leaf_template
+from .particles import Particles as Particles

@@ -1,0 +1,76 @@
+"""What every body group gives the simulator.
+
+Bodies know nothing of flows: the simulator evaluates the fluid velocity at a body's mass
+points and hands it to :meth:`AbstractBody.accelerations`. Inside the simulator positions
+and velocities are *component-major*, shape (3, *S) for mass points of shape S, because
+per-coordinate arrays fuse into one fast loop on XLA:CPU.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+
+class StabilityRates(eqx.Module):
+    """Rates that bound a stable time step (concrete floats).
+
+    ``omega2`` (1/s^2): the largest squared natural frequency of the body's elastic forces;
+    ``damping`` (1/s): the largest velocity-damping rate (drag, spring damping). Semi-implicit
+    Euler is stable for dt^2 omega2 + 2 dt damping < 4.
+    """
+
+    omega2: float = 0.0
+    damping: float = 0.0
+
+    def __add__(self, other: StabilityRates) -> StabilityRates:
+        return StabilityRates(self.omega2 + other.omega2, self.damping + other.damping)
+
+
+class AbstractBody(eqx.Module):
+    """A group of bodies made of mass points, of shape S (e.g. (N,) or (L, V))."""
+
+    @abc.abstractmethod
+    def initial_state(self) -> tuple[Float[Array, "3 ..."], Float[Array, "3 ..."]]:
+        """Initial positions and velocities, component-major (3, *S)."""
+
+    @abc.abstractmethod
+    def accelerations(self, x, v, fluid_velocity, gravity) -> Float[Array, "3 ..."]:
+        """Accelerations (m/s^2) of the mass points, component-major (3, *S).
+
+        Arguments:
+            x, v: positions (m) and velocities (m/s), component-major (3, *S).
+            fluid_velocity: the flow's velocity at ``x``, (3, *S).
+            gravity: (3,) m/s^2.
+        """
+
+    @abc.abstractmethod
+    def stability_rates(self, relative_speed: float) -> StabilityRates:
+        """Stability rates when the fluid moves past the body at up to ``relative_speed``."""
+
+    @abc.abstractmethod
+    def frames(self, x, v) -> dict[str, Array]:
+        """Saved quantities for frames of component-major states x, v of shape (F, 3, *S):
+        at least ``positions``, ``velocities`` ((F, *S, 3)) and ``centroids`` ((F, B, 3))."""
+
+    @property
+    @abc.abstractmethod
+    def count(self) -> int:
+        """Number of bodies in the group (particles or leaves)."""
+
+    def terminal_speed(self, gravity_norm: float) -> float:
+        """Speed of free fall through still air, m/s (an estimate for stability checks)."""
+        return 0.0
+
+
+def to_component_major(a) -> Array:
+    """(..., 3) -> (3, ...)."""
+    return jnp.moveaxis(jnp.asarray(a), -1, 0)
+
+
+def from_component_major(a) -> Array:
+    """(F, 3, ...) -> (F, ..., 3)."""
+    return jnp.moveaxis(a, 1, -1)

@@ -1,0 +1,374 @@
+"""Mass-spring leaves: triangle meshes in the flow (the paper's eqs 7-10).
+
+Each leaf is a triangle mesh with a mass point at every vertex. Per triangle the relative
+velocity v_rel = v_fluid - v_body (both averaged over the triangle's vertices) is split into
+its part v_n along the triangle's unit normal and the tangential rest v_t, and the triangle
+feels (eq 9)
+
+    F_n = alpha_n A |v_rel| v_n      (``normal_force="paper"``; ``"plate"``: alpha_n A |v_n| v_n)
+    F_t = alpha_t A v_t
+
+shared equally by its three vertices. Springs along the edges and across neighbouring
+triangles (bending) keep the shape, with damping along each spring; gravity acts on every
+mass point (eq 10).
+
+All leaves of one group share a topology (static), and differ in their vertex positions,
+masses, rest lengths and stiffness (arrays of leading size L).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._checks import as_float_array, check_positive, is_concrete
+from .base import AbstractBody, StabilityRates, from_component_major, to_component_major
+
+NormalForce = Literal["paper", "plate"]
+
+
+def _per_leaf(name, value, shape):
+    arr = as_float_array(name, value)
+    try:
+        return jnp.broadcast_to(arr, shape) + jnp.zeros(shape, arr.dtype)
+    except ValueError:
+        raise ValueError(
+            f"{name} must be a number or broadcast to shape {shape}, got {tuple(arr.shape)}"
+        ) from None
+
+
+def _norm(c):
+    """Length of component-major vectors (3, ...), with a finite gradient at zero."""
+    n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+    pos = n2 > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
+
+
+def _cross(a, b):
+    return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                      a[0] * b[1] - a[1] * b[0]])
+
+
+def default_springs(triangles) -> tuple[tuple[int, int], ...]:
+    """Edges of the mesh plus one bending spring across every edge shared by two triangles."""
+    edges: dict[tuple[int, int], list[int]] = {}
+    for tri in triangles:
+        for a, b, opposite in ((tri[0], tri[1], tri[2]), (tri[1], tri[2], tri[0]),
+                               (tri[2], tri[0], tri[1])):
+            edges.setdefault((min(a, b), max(a, b)), []).append(opposite)
+    springs = list(edges)
+    for opposite in edges.values():
+        if len(opposite) == 2:
+            springs.append((min(opposite), max(opposite)))
+    return tuple(dict.fromkeys(springs))
+
+
+def leaf_template(length=0.07, width=0.05, dome=0.003):
+    """The paper's leaf of six triangles: a fan around a centre vertex.
+
+    Returns vertices (7, 3) in m in the leaf's body frame (tip along +x, upper face +z, the
+    centre vertex ``dome`` m above the rim: a slightly domed leaf falls face down like a
+    parachute, and its springs resist bending to first order) and the six triangles,
+    counter-clockwise seen from +z.
+    """
+    half_l, half_w = 0.5 * length, 0.5 * width
+    rim = [(half_l, 0.0), (0.2 * half_l, half_w), (-0.55 * half_l, 0.8 * half_w),
+           (-half_l, 0.0), (-0.55 * half_l, -0.8 * half_w), (0.2 * half_l, -half_w)]
+    verts = np.array([(0.0, 0.0, dome)] + [(x, y, 0.0) for x, y in rim])
+    tris = tuple((0, 1 + i, 1 + (i + 1) % 6) for i in range(6))
+    return verts, tris
+
+
+def _random_rotations(key, n, flat: bool):
+    """Rotation matrices (n, 3, 3): uniform over SO(3), or random yaw only when ``flat``."""
+    if flat:
+        yaw = jax.random.uniform(key, (n,), minval=0.0, maxval=2 * math.pi)
+        c, s = jnp.cos(yaw), jnp.sin(yaw)
+        z, o = jnp.zeros_like(c), jnp.ones_like(c)
+        return jnp.stack([jnp.stack([c, -s, z], -1), jnp.stack([s, c, z], -1),
+                          jnp.stack([z, z, o], -1)], -2)
+    q = jax.random.normal(key, (n, 4))
+    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+    return quaternion_to_matrix(q)
+
+
+def quaternion_to_matrix(q):
+    """Unit quaternions (..., 4) as (w, x, y, z) to rotation matrices (..., 3, 3)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return jnp.stack([
+        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def matrix_to_quaternion(r):
+    """Rotation matrices (..., 3, 3) to unit quaternions (..., 4) (w, x, y, z), w >= 0.
+
+    Shepperd's method: of the four candidate formulas the one with the largest pivot is
+    used, so the result is accurate for every rotation.
+    """
+    m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
+    trace = m00 + m11 + m22
+    cands = jnp.stack([
+        jnp.stack([1 + trace, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
+                   r[..., 1, 0] - r[..., 0, 1]], -1),
+        jnp.stack([r[..., 2, 1] - r[..., 1, 2], 1 + m00 - m11 - m22,
+                   r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], -1),
+        jnp.stack([r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0],
+                   1 - m00 + m11 - m22, r[..., 1, 2] + r[..., 2, 1]], -1),
+        jnp.stack([r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0],
+                   r[..., 1, 2] + r[..., 2, 1], 1 - m00 - m11 + m22], -1),
+    ], -2)
+    pivots = jnp.stack([1 + trace, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22,
+                        1 - m00 - m11 + m22], -1)
+    best = jnp.argmax(pivots, axis=-1)
+    q = jnp.take_along_axis(cands, best[..., None, None], axis=-2)[..., 0, :]
+    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+    return jnp.where(q[..., :1] < 0, -q, q)
+
+
+class Leaves(AbstractBody):
+    """L mass-spring leaves of one shared triangle topology.
+
+    Arguments:
+        positions: vertex positions in m, shape (L, V, 3).
+        triangles: vertex index triples, (T, 3) ints; the mesh of every leaf.
+        masses: vertex masses in kg, shape (L, V) (or a number for all).
+        velocities: initial vertex velocities in m/s, (L, V, 3); default at rest.
+        springs: vertex index pairs (S, 2); default :func:`default_springs`.
+        rest_lengths: (L, S) m; default the lengths in ``positions``.
+        stiffness: spring stiffness in N/m, a number or (L, S); default 1.
+        damping: spring damping in N s/m, a number or (L, S); default 1e-3.
+        normal_drag: alpha_n of eq 9 in kg/m^3, a number or (L,); default 1.5, near the air
+            density (eq 7's rho): the default leaves then fall flat at 1.4-2.6 m/s.
+        tangential_drag: alpha_t of eq 9 in kg/(m^2 s), a number or (L,).
+        normal_force: ``"paper"`` (F_n = alpha_n A |v_rel| v_n, eq 9) or ``"plate"``
+            (alpha_n A |v_n| v_n).
+        axis_vertices: (tip, stem) vertex indices that define a leaf's body x axis, used for
+            its orientation; default (1, 4), the template's tip and stem.
+    """
+
+    positions: Float[Array, "L V 3"]
+    velocities: Float[Array, "L V 3"]
+    masses: Float[Array, "L V"]
+    rest_lengths: Float[Array, "L S"]
+    stiffness: Float[Array, "L S"]
+    damping: Float[Array, "L S"]
+    normal_drag: Float[Array, " L"]
+    tangential_drag: Float[Array, " L"]
+    triangles: tuple[tuple[int, int, int], ...] = eqx.field(static=True)
+    springs: tuple[tuple[int, int], ...] = eqx.field(static=True)
+    normal_force: str = eqx.field(static=True)
+    axis_vertices: tuple[int, int] = eqx.field(static=True)
+
+    def __init__(self, positions, triangles, masses, velocities=None, springs=None,
+                 rest_lengths=None, stiffness=1.0, damping=1e-3, normal_drag=1.5,
+                 tangential_drag=0.2, normal_force: NormalForce = "paper",
+                 axis_vertices=(1, 4)):
+        self.positions = as_float_array("Leaves.positions", positions, ("L", "V", 3))
+        n_leaves, n_verts, _ = self.positions.shape
+        if n_leaves == 0:
+            raise ValueError("Leaves.positions is empty: a body group needs at least one leaf")
+        tris = np.asarray(triangles)
+        if tris.ndim != 2 or tris.shape[1] != 3 or tris.shape[0] == 0:
+            raise ValueError(f"Leaves.triangles must have shape (T, 3), got {tris.shape}")
+        if not np.issubdtype(tris.dtype, np.integer) or tris.min() < 0 or tris.max() >= n_verts:
+            raise ValueError(f"Leaves.triangles must be vertex indices in [0, {n_verts})")
+        self.triangles = tuple(tuple(int(i) for i in t) for t in tris)
+        sp = default_springs(self.triangles) if springs is None else springs
+        sp_arr = np.asarray(sp)
+        if sp_arr.ndim != 2 or sp_arr.shape[1] != 2 or sp_arr.min() < 0 or \
+                sp_arr.max() >= n_verts:
+            raise ValueError(f"Leaves.springs must be (S, 2) vertex indices in [0, {n_verts})")
+        self.springs = tuple((int(i), int(j)) for i, j in sp_arr)
+        n_springs = len(self.springs)
+        if velocities is None:
+            velocities = jnp.zeros_like(self.positions)
+        self.velocities = as_float_array("Leaves.velocities", velocities, (n_leaves, n_verts, 3))
+        self.masses = _per_leaf("Leaves.masses", masses, (n_leaves, n_verts))
+        if rest_lengths is None:
+            i, j = sp_arr[:, 0], sp_arr[:, 1]
+            rest_lengths = jnp.linalg.norm(self.positions[:, j] - self.positions[:, i], axis=-1)
+        self.rest_lengths = _per_leaf("Leaves.rest_lengths", rest_lengths, (n_leaves, n_springs))
+        self.stiffness = _per_leaf("Leaves.stiffness", stiffness, (n_leaves, n_springs))
+        self.damping = _per_leaf("Leaves.damping", damping, (n_leaves, n_springs))
+        self.normal_drag = _per_leaf("Leaves.normal_drag", normal_drag, (n_leaves,))
+        self.tangential_drag = _per_leaf("Leaves.tangential_drag", tangential_drag, (n_leaves,))
+        if normal_force not in ("paper", "plate"):
+            raise ValueError(f"Leaves.normal_force must be 'paper' or 'plate', got {normal_force!r}")
+        self.normal_force = normal_force
+        self.axis_vertices = (int(axis_vertices[0]), int(axis_vertices[1]))
+        check_positive("Leaves.masses", self.masses)
+        check_positive("Leaves.rest_lengths", self.rest_lengths)
+        check_positive("Leaves.stiffness", self.stiffness, allow_zero=True)
+        check_positive("Leaves.damping", self.damping, allow_zero=True)
+        check_positive("Leaves.normal_drag", self.normal_drag, allow_zero=True)
+        check_positive("Leaves.tangential_drag", self.tangential_drag, allow_zero=True)
+        if is_concrete(self.positions):
+            areas = self._areas_np()
+            if np.any(areas <= 1e-12):
+                raise ValueError("Leaves.positions contain degenerate (zero-area) triangles")
+
+    @classmethod
+    def random(cls, n: int, key, region, *, length=(0.06, 0.08), aspect=(0.65, 0.8),
+               mass=(1e-3, 1.5e-3), dome=(0.02, 0.08), mass_jitter=0.25, stiffness=1.0,
+               stiffness_jitter=0.2, flat=False, **kwargs) -> Leaves:
+        """``n`` six-triangle leaves placed uniformly in ``region`` with seeded variations.
+
+        As in the paper, "duplicated with slight variations": per leaf a length (m), an
+        aspect ratio (width / length), a total mass (kg) and a doming (the centre's height
+        above the rim as a fraction of the length) drawn uniformly from the given (low, high)
+        ranges; vertex masses vary by
+        +- ``mass_jitter`` around area-weighted shares; spring stiffness (N/m) varies by
+        +- ``stiffness_jitter``. Orientation is uniformly random, or a random yaw lying flat
+        (upper face up) when ``flat``. Other keyword arguments go to :class:`Leaves`.
+        """
+        if not isinstance(n, int) or n < 1:
+            raise ValueError(f"Leaves.random: n must be a positive integer, got {n!r}")
+        keys = jax.random.split(key, 8)
+        u = lambda k, lo_hi, shape=(n,): jax.random.uniform(  # noqa: E731
+            k, shape, minval=lo_hi[0], maxval=lo_hi[1])
+        for name, rng in (("length", length), ("aspect", aspect), ("mass", mass), ("dome", dome)):
+            if len(rng) != 2 or not rng[0] <= rng[1]:
+                raise ValueError(f"Leaves.random: {name} must be a (low, high) pair, got {rng!r}")
+        lengths, aspects = u(keys[0], length), u(keys[1], aspect)
+        masses, domes = u(keys[2], mass), u(keys[3], dome)
+        base, tris = leaf_template(1.0, 1.0, 0.0)
+        base = jnp.asarray(base)
+        verts = base[None] * jnp.stack([lengths, lengths * aspects, lengths], -1)[:, None]
+        verts = verts.at[:, 0, 2].set(domes * lengths)
+        # vertex shares of the area, jittered, normalised to each leaf's total mass
+        shares = np.zeros(base.shape[0])
+        for tri in tris:
+            shares[list(tri)] += 1.0 / 3.0
+        jitter = 1.0 + mass_jitter * jax.random.uniform(
+            keys[4], (n, base.shape[0]), minval=-1.0, maxval=1.0)
+        w = jnp.asarray(shares) * jitter
+        vmass = masses[:, None] * w / jnp.sum(w, -1, keepdims=True)
+        com = jnp.sum(vmass[..., None] * verts, 1) / jnp.sum(vmass, -1)[:, None]
+        rot = _random_rotations(keys[5], n, flat)
+        world = jnp.einsum("lij,lvj->lvi", rot, verts - com[:, None]) + region.sample(
+            keys[6], n)[:, None]
+        n_springs = len(default_springs(tris))
+        k = stiffness * (1.0 + stiffness_jitter * jax.random.uniform(
+            keys[7], (n, n_springs), minval=-1.0, maxval=1.0))
+        return cls(world, tris, vmass, stiffness=k, **kwargs)
+
+    @property
+    def count(self) -> int:
+        return self.positions.shape[0]
+
+    def _areas_np(self):
+        p = np.asarray(self.positions)
+        t = np.asarray(self.triangles)
+        n = np.cross(p[:, t[:, 1]] - p[:, t[:, 0]], p[:, t[:, 2]] - p[:, t[:, 0]])
+        return 0.5 * np.linalg.norm(n, axis=-1)  # (L, T)
+
+    def initial_state(self):
+        return to_component_major(self.positions), to_component_major(self.velocities)
+
+    def accelerations(self, x, v, fluid_velocity, gravity):
+        n_verts = x.shape[-1]
+        force = [jnp.zeros_like(x[:, :, 0]) for _ in range(n_verts)]  # (3, L) each
+        for i, j, k in self.triangles:
+            xi, xj, xk = x[:, :, i], x[:, :, j], x[:, :, k]
+            n_raw = _cross(xj - xi, xk - xi)
+            twice_area = _norm(n_raw)
+            normal = n_raw / jnp.maximum(twice_area, 1e-12)
+            area = 0.5 * twice_area
+            v_rel = (fluid_velocity[:, :, i] + fluid_velocity[:, :, j] + fluid_velocity[:, :, k]
+                     - v[:, :, i] - v[:, :, j] - v[:, :, k]) / 3.0
+            vn_scalar = jnp.sum(v_rel * normal, 0)
+            v_n = vn_scalar * normal
+            v_t = v_rel - v_n
+            speed = _norm(v_rel) if self.normal_force == "paper" else jnp.abs(vn_scalar)
+            f = area * (self.normal_drag * speed * v_n + self.tangential_drag * v_t) / 3.0
+            force[i] = force[i] + f
+            force[j] = force[j] + f
+            force[k] = force[k] + f
+        for s, (i, j) in enumerate(self.springs):
+            d = x[:, :, j] - x[:, :, i]
+            length = _norm(d)
+            unit = d / jnp.maximum(length, 1e-12)
+            closing = jnp.sum((v[:, :, j] - v[:, :, i]) * unit, 0)
+            f = (self.stiffness[:, s] * (length - self.rest_lengths[:, s])
+                 + self.damping[:, s] * closing) * unit
+            force[i] = force[i] + f
+            force[j] = force[j] - f
+        return jnp.stack(force, -1) / self.masses + gravity[:, None, None]
+
+    def vertex_areas(self) -> np.ndarray:
+        """Area (m^2) attributed to each vertex (a third of each adjacent triangle), (L, V)."""
+        areas = self._areas_np()
+        out = np.zeros(np.asarray(self.masses).shape)
+        for t, tri in enumerate(self.triangles):
+            for i in tri:
+                out[:, i] += areas[:, t] / 3.0
+        return out
+
+    def stability_rates(self, relative_speed: float) -> StabilityRates:
+        if not is_concrete(self):
+            return StabilityRates()
+        m = np.asarray(self.masses, np.float64)
+        x = np.asarray(self.positions, np.float64)
+        n_leaves, n_verts = m.shape
+        # exact largest eigenvalues of M^-1 K and M^-1 C for the springs at rest
+        stiff = np.zeros((n_leaves, 3 * n_verts, 3 * n_verts))
+        damp = np.zeros_like(stiff)
+        for s, (i, j) in enumerate(self.springs):
+            d = x[:, j] - x[:, i]
+            u = d / np.linalg.norm(d, axis=-1, keepdims=True)
+            block = u[:, :, None] * u[:, None, :]
+            for mat, coef in ((stiff, np.asarray(self.stiffness)[:, s]),
+                              (damp, np.asarray(self.damping)[:, s])):
+                b = coef[:, None, None] * block
+                for a, c, sign in ((i, i, 1), (j, j, 1), (i, j, -1), (j, i, -1)):
+                    mat[:, 3 * a:3 * a + 3, 3 * c:3 * c + 3] += sign * b
+        w = 1.0 / np.sqrt(np.repeat(m, 3, axis=1))
+        scale = w[:, :, None] * w[:, None, :]
+        omega2 = np.linalg.eigvalsh(stiff * scale)[:, -1].max()
+        spring_damping = np.linalg.eigvalsh(damp * scale)[:, -1].max()
+        area = self.vertex_areas()
+        an = np.asarray(self.normal_drag)[:, None]
+        at = np.asarray(self.tangential_drag)[:, None]
+        aero = (area * (2 * an * relative_speed + at) / m).max()
+        return StabilityRates(float(omega2), float(spring_damping + aero))
+
+    def terminal_speed(self, gravity_norm: float) -> float:
+        area = self._areas_np().sum(-1)
+        mass = np.asarray(self.masses).sum(-1)
+        an = np.maximum(np.asarray(self.normal_drag), 1e-30)
+        return float(np.max(np.sqrt(mass * gravity_norm / (an * area))))
+
+    def frames(self, x, v):
+        """Per frame: vertex positions/velocities, centres of mass, orientations."""
+        pos = from_component_major(x)  # (F, L, V, 3)
+        m = self.masses[None, :, :, None]
+        centroids = jnp.sum(m * pos, -2) / jnp.sum(m, -2)
+        return {"positions": pos, "velocities": from_component_major(v),
+                "centroids": centroids, "orientations": self.orientations(pos)}
+
+    def orientations(self, pos) -> Array:
+        """Unit quaternions (w, x, y, z), shape (..., L, 4), of the leaves' body frames.
+
+        The body frame has x from the stem to the tip vertex and z along the area-weighted
+        normal of the mesh, so it rotates the template of :func:`leaf_template` onto the leaf.
+        """
+        tip, stem = self.axis_vertices
+        normal = 0.0
+        for i, j, k in self.triangles:
+            normal = normal + jnp.cross(pos[..., j, :] - pos[..., i, :],
+                                        pos[..., k, :] - pos[..., i, :])
+        ez = normal / jnp.linalg.norm(normal, axis=-1, keepdims=True)
+        ex = pos[..., tip, :] - pos[..., stem, :]
+        ex = ex - jnp.sum(ex * ez, -1, keepdims=True) * ez
+        ex = ex / jnp.linalg.norm(ex, axis=-1, keepdims=True)
+        ey = jnp.cross(ez, ex)
+        return matrix_to_quaternion(jnp.stack([ex, ey, ez], -1))

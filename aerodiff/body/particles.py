@@ -1,0 +1,75 @@
+"""Point leaves: particles pulled toward the flow velocity by drag (eqs 5-6)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._checks import as_float_array, check_positive, is_concrete
+from .base import AbstractBody, StabilityRates, from_component_major, to_component_major
+
+
+def _per_body(name, value, n):
+    arr = as_float_array(name, value)
+    if arr.ndim == 0:
+        arr = jnp.full((n,), arr)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a number or have shape ({n},), got {tuple(arr.shape)}")
+    return arr
+
+
+class Particles(AbstractBody):
+    """N point masses with linear drag toward the fluid: F = alpha (v_fluid - v) (eq 6).
+
+    Arguments:
+        positions: initial positions in m, shape (N, 3), N >= 1.
+        velocities: initial velocities in m/s, shape (N, 3); default at rest.
+        mass: m in kg, a number or shape (N,); default 1 g.
+        drag: alpha, the coupling strength in kg/s (eq 6; Stokes: 6 pi eta a), a number or
+            shape (N,), >= 0. alpha / m is the rate (1/s) at which a particle relaxes to the
+            flow velocity, m g / alpha its terminal speed in still air.
+    """
+
+    positions: Float[Array, "N 3"]
+    velocities: Float[Array, "N 3"]
+    mass: Float[Array, " N"]
+    drag: Float[Array, " N"]
+
+    def __init__(self, positions, velocities=None, mass=1e-3, drag=2e-3):
+        self.positions = as_float_array("Particles.positions", positions, ("N", 3))
+        n = self.positions.shape[0]
+        if n == 0:
+            raise ValueError("Particles.positions is empty: a body group needs at least one body")
+        if velocities is None:
+            velocities = jnp.zeros_like(self.positions)
+        self.velocities = as_float_array("Particles.velocities", velocities, (n, 3))
+        self.mass = _per_body("Particles.mass", mass, n)
+        self.drag = _per_body("Particles.drag", drag, n)
+        check_positive("Particles.mass", self.mass)
+        check_positive("Particles.drag", self.drag, allow_zero=True)
+
+    @property
+    def count(self) -> int:
+        return self.positions.shape[0]
+
+    def initial_state(self):
+        return to_component_major(self.positions), to_component_major(self.velocities)
+
+    def accelerations(self, x, v, fluid_velocity, gravity):
+        rate = self.drag / self.mass
+        return rate * (fluid_velocity - v) + gravity[:, None]
+
+    def stability_rates(self, relative_speed: float) -> StabilityRates:
+        if not is_concrete((self.drag, self.mass)):
+            return StabilityRates()
+        return StabilityRates(0.0, float(np.max(np.asarray(self.drag / self.mass))))
+
+    def terminal_speed(self, gravity_norm: float) -> float:
+        d = np.asarray(self.drag)
+        m = np.asarray(self.mass)
+        return float(np.max(np.where(d > 0, m * gravity_norm / np.maximum(d, 1e-30), 0.0)))
+
+    def frames(self, x, v):
+        pos = from_component_major(x)
+        return {"positions": pos, "velocities": from_component_major(v), "centroids": pos}

@@ -1,0 +1,96 @@
+"""Flow: a named superposition of primitive groups (the paper's eq 4)."""
+
+from __future__ import annotations
+
+import keyword
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from .primitives import AbstractPrimitive, Components, split
+
+
+class Flow(eqx.Module):
+    """The sum of named groups of flow primitives: V = v_uniform + v_sink + v_source + ...
+
+    Example::
+
+        flow = Flow(wind=Uniform([2.0, 0, 0]),
+                    cyclone=LineVortex([[4.0, 0, 0]], strength=6.0))
+        flow.velocity(x, t)   # x: (..., 3) in m, t in s -> (..., 3) in m/s
+
+    Group names are the words used everywhere else: free parameters
+    (``"flow.cyclone.strength"``), scene files, plots and error messages.
+    """
+
+    groups: dict[str, AbstractPrimitive]
+
+    def __init__(self, groups: dict[str, AbstractPrimitive] | None = None, /, **named):
+        merged = dict(groups or {})
+        for name in named:
+            if name in merged:
+                raise ValueError(f"flow group {name!r} is given twice")
+        merged.update(named)
+        for name, group in merged.items():
+            if not isinstance(name, str) or not name.isidentifier() or keyword.iskeyword(name):
+                raise ValueError(
+                    f"flow group names must be Python identifiers (they appear in dotted "
+                    f"names like 'flow.{name}.strength'), got {name!r}"
+                )
+            if not isinstance(group, AbstractPrimitive):
+                raise TypeError(
+                    f"flow.{name} must be a flow primitive (Uniform, LineVortex, ...), "
+                    f"got {type(group).__name__}"
+                )
+            group.validate(f"flow.{name}")
+        self.groups = merged
+
+    def __getitem__(self, name: str) -> AbstractPrimitive:
+        try:
+            return self.groups[name]
+        except KeyError:
+            raise KeyError(
+                f"no flow group {name!r}; the groups are {sorted(self.groups)}"
+            ) from None
+
+    def __iter__(self):
+        return iter(self.groups)
+
+    def velocity_components(self, X: Components, t) -> Components:
+        """Velocity components at points given as components (X, Y, Z) of any shape."""
+        acc = (jnp.zeros_like(X[0]),) * 3
+        for group in self.groups.values():
+            v = group.velocity_components(X, t)
+            acc = (acc[0] + v[0], acc[1] + v[1], acc[2] + v[2])
+        return acc
+
+    def velocity(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
+        """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` in s."""
+        return jnp.stack(self.velocity_components(split(x), t), axis=-1)
+
+    __call__ = velocity
+
+    def potential(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+        """Sum of the groups' potentials (m^2/s); refused if a group is windowed."""
+        total = jnp.zeros(jnp.shape(x)[:-1])
+        for name, group in self.groups.items():
+            if getattr(group, "window", None) is not None:
+                raise TypeError(f"flow.{name} is windowed: a windowed field has no potential")
+            total = total + group.potential(x, t)
+        return total
+
+    def stream_function(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+        """Planar stream function (m^2/s) of a flow made of line primitives and uniform flow.
+
+        Valid where all line primitives share one axis and the uniform flow lies in the
+        plane normal to it: then v = grad(psi) x axis in that plane.
+        """
+        total = jnp.zeros(jnp.shape(x)[:-1])
+        for group in self.groups.values():
+            total = total + group.stream_function(x, t)
+        return total
+
+    def speed_bound(self) -> float:
+        """An upper bound of |v| over all space and keyframes, m/s (concrete values only)."""
+        return float(sum(g.speed_bound() for g in self.groups.values()))

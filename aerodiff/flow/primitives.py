@@ -1,0 +1,626 @@
+"""Flow primitives: analytic potential-flow velocity fields (the paper's eqs 2-4).
+
+Each class holds a *group* of K primitives of one kind as arrays (struct of arrays), so a
+scene with a hundred vortices is one module. Every parameter is either a constant array or a
+:class:`~aerodiff.flow.tracks.Track` over time.
+
+Conventions: positions in m, velocities in m/s, z up. Line primitives are infinite lines
+through ``centre`` along ``axis`` (the paper's cylindrical z); the field depends on the
+distance from that line only. Point primitives are 3D. Vortices are right-handed about their
+axis (positive strength turns counter-clockwise seen from the tip of the axis).
+
+Internally fields are computed on coordinate components ``(X, Y, Z)`` (each of any shape S)
+with a loop over the K primitives unrolled at trace time: on XLA:CPU this formulation fuses
+into one loop and runs several times faster than an (N, K) broadcast.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
+
+from .._checks import (
+    as_float_array,
+    check_nonzero_vectors,
+    check_positive,
+    check_same_size,
+    is_concrete,
+)
+from . import profiles as _profiles
+from .window import Window
+from .tracks import Track, as_param, evaluate, param_keyframe_values, param_shape
+
+Components = tuple[Array, Array, Array]
+INV_2PI = 1.0 / (2.0 * math.pi)
+INV_4PI = 1.0 / (4.0 * math.pi)
+# Above this many primitives in one group the loop over them is rolled (lax.fori_loop):
+# unrolling keeps the fused loop fastest, rolling keeps compile time flat for large K.
+UNROLL_MAX = 32
+
+
+def split(x) -> Components:
+    x = jnp.asarray(x)
+    if x.ndim == 0 or x.shape[-1] != 3:
+        raise ValueError(f"positions must have shape (..., 3), got {tuple(x.shape)}")
+    return x[..., 0], x[..., 1], x[..., 2]
+
+
+def _sum_over(k_count: int, term, X: Components) -> Components:
+    """sum_k term(k) over the K primitives of a group, unrolled or rolled."""
+    zero = jnp.zeros_like(X[0])
+    if k_count <= UNROLL_MAX:
+        acc = [zero, zero, zero]
+        for k in range(k_count):
+            t = term(k)
+            acc = [a + b for a, b in zip(acc, t, strict=True)]
+        return tuple(acc)
+
+    def body(k, acc):
+        t = term(k)
+        return tuple(a + b for a, b in zip(acc, t, strict=True))
+
+    return jax.lax.fori_loop(0, k_count, body, (zero, zero, zero))
+
+
+def _unit(v):
+    """Normalise rows of (K, 3); constructors refuse zero vectors, the guard keeps grads finite."""
+    n2 = jnp.sum(v * v, axis=-1, keepdims=True)
+    return v * jax.lax.rsqrt(jnp.maximum(n2, 1e-30))
+
+
+def _frame(axis):
+    """Right-handed orthonormal (e1, e2) perpendicular to unit axes (K, 3)."""
+    ex = jnp.array([1.0, 0.0, 0.0], axis.dtype)
+    ey = jnp.array([0.0, 1.0, 0.0], axis.dtype)
+    ref = jnp.where(jnp.abs(axis[:, :1]) < 0.9, ex, ey)
+    e1 = _unit(ref - jnp.sum(ref * axis, -1, keepdims=True) * axis)
+    e2 = jnp.cross(axis, e1)
+    return e1, e2
+
+
+def _strength_param(name, value, k: int | None):
+    """Strength-like parameter: a number (shared by the group), K numbers or a Track."""
+    if not isinstance(value, Track):
+        value = as_float_array(name, value)
+        if value.ndim == 0 and k is not None:
+            value = jnp.full((k,), value)
+    return as_param(name, value, ("K",))
+
+
+def _vector_param(name, value, k: int, default=None, shared_ok=False):
+    """(K, 3) parameter; ``shared_ok`` lets one (3,) vector stand for the whole group."""
+    if value is None:
+        value = np.broadcast_to(np.asarray(default, float), (k, 3))
+    if not isinstance(value, Track):
+        value = as_float_array(name, value)
+        if shared_ok and value.shape == (3,):
+            value = jnp.broadcast_to(value, (k, 3))
+    return as_param(name, value, ("K", 3))
+
+
+def _group_size(name: str, centre) -> int:
+    shape = param_shape(centre) if isinstance(centre, Track) else None
+    if shape is None:
+        arr = jnp.asarray(centre) if not isinstance(centre, str) else None
+        if arr is None or arr.ndim != 2 or arr.shape[-1] != 3:
+            got = tuple(arr.shape) if arr is not None else repr(centre)
+            raise ValueError(
+                f"{name}.centre must have shape (K, 3), got {got}"
+                + (" (for one primitive write [[x, y, z]])" if got == (3,) else "")
+            )
+        return int(arr.shape[0])
+    return int(shape[0])
+
+
+class AbstractPrimitive(eqx.Module):
+    """A group of flow primitives of one kind: a velocity field, called as ``group(x, t)``."""
+
+    @abc.abstractmethod
+    def _field(self, X: Components, t) -> Components:
+        """The unwindowed field's components at points given as components (X, Y, Z)."""
+
+    def velocity_components(self, X: Components, t) -> Components:
+        """Velocity components (u, v, w) at points given as components (X, Y, Z)."""
+        v = self._field(X, t)
+        window = getattr(self, "window", None)
+        if window is None:
+            return v
+        w = window.weight(jnp.stack(X, axis=-1))
+        return w * v[0], w * v[1], w * v[2]
+
+    def __call__(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
+        """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` (s)."""
+        return jnp.stack(self.velocitycomponents(split(x), t), axis=-1)
+
+    @abc.abstractmethod
+    def potential(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+        """Velocity potential phi (m^2/s) with v = grad phi, where the field has one."""
+
+    def stream_function(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+        """Planar stream function psi (m^2/s), v = grad(psi) x axis, for line primitives."""
+        raise TypeError(
+            f"{type(self).__name__} is not a planar (line) primitive and has no stream function"
+        )
+
+    @abc.abstractmethod
+    def speed_bound(self) -> float:
+        """An upper bound of |v| over all space and all keyframes (concrete values only)."""
+
+    @abc.abstractmethod
+    def validate(self, name: str) -> None:
+        """Check values (not only shapes); ``name`` prefixes the messages."""
+
+    @property
+    @abc.abstractmethod
+    def size(self) -> int:
+        """Number K of primitives in the group."""
+
+
+def _check_window(name, window):
+    if window is not None and not isinstance(window, Window):
+        raise TypeError(f"{name} must be an aerodiff.Window or None, got {window!r}")
+    return window
+
+
+def _max_abs(param) -> float:
+    return float(np.max(np.abs(np.asarray(param_keyframe_values(param)))))
+
+
+def _min(param) -> float:
+    return float(np.min(np.asarray(param_keyframe_values(param))))
+
+
+class Uniform(AbstractPrimitive):
+    """Uniform flow: v = velocity everywhere (the simplest primitive).
+
+    Arguments:
+        velocity: flow velocity in m/s, shape (3,), or a Track of shape (M, 3).
+    """
+
+    velocity: Float[Array, "3"] | Track
+    window: Window | None = None
+
+    def __init__(self, velocity, window: Window | None = None):
+        self.window = _check_window("Uniform.window", window)
+        if not isinstance(velocity, Track):
+            velocity = as_float_array("Uniform.velocity", velocity)
+        self.velocity = as_param("Uniform.velocity", velocity, (3,))
+
+    @property
+    def size(self) -> int:
+        return 1
+
+    def _field(self, X, t):
+        u = evaluate(self.velocity, t)
+        one = jnp.ones_like(X[0])
+        return u[0] * one, u[1] * one, u[2] * one
+
+    def potential(self, x, t=0.0):
+        return jnp.sum(jnp.asarray(x) * evaluate(self.velocity, t), axis=-1)
+
+    def stream_function(self, x, t=0.0, axis=(0.0, 0.0, 1.0)):
+        """psi = (axis x U) . x: the in-plane part of U, for planes normal to ``axis``."""
+        a = jnp.asarray(axis, jnp.result_type(float))
+        return jnp.sum(jnp.asarray(x) * jnp.cross(a, evaluate(self.velocity, t)), axis=-1)
+
+    def speed_bound(self) -> float:
+        vals = np.asarray(param_keyframe_values(self.velocity))
+        return float(np.max(np.linalg.norm(vals, axis=-1)))
+
+    def validate(self, name: str) -> None:
+        pass  # shape and finiteness are checked at construction; any value is valid
+
+
+class _LineGroup(AbstractPrimitive):
+    """Shared parts of primitives along lines (centre, axis, core)."""
+
+    centre: Float[Array, "K 3"] | Track
+    axis: Float[Array, "K 3"] | Track
+    core_radius: Float[Array, " K"] | Track
+    profile: str = eqx.field(static=True)
+    window: Window | None
+
+    def _init_line(self, centre, axis, core_radius, profile, strengths: dict, window=None):
+        cls = type(self).__name__
+        self.window = _check_window(f"{cls}.window", window)
+        k = _group_size(cls, centre)
+        self.centre = _vector_param(f"{cls}.centre", centre, k)
+        self.axis = _vector_param(f"{cls}.axis", axis, k, default=(0.0, 0.0, 1.0), shared_ok=True)
+        self.core_radius = _strength_param(f"{cls}.core_radius", core_radius, k)
+        if profile not in _profiles.LINE_PROFILES:
+            raise ValueError(
+                f"{cls}.profile must be one of {_profiles.LINE_PROFILES}, got {profile!r}"
+            )
+        self.profile = profile
+        converted = {n: _strength_param(f"{cls}.{n}", v, k) for n, v in strengths.items()}
+        for n, v in converted.items():
+            setattr(self, n, v)
+        sizes = {"centre": k, "axis": param_shape(self.axis)[0],
+                 "core_radius": param_shape(self.core_radius)[0]}
+        sizes |= {n: param_shape(v)[0] for n, v in converted.items()}
+        check_same_size(cls, sizes)
+        self.validate(cls)
+
+    @property
+    def size(self) -> int:
+        return param_shape(self.centre)[0]
+
+    def validate(self, name: str) -> None:
+        check_positive(f"{name}.core_radius", param_keyframe_values(self.core_radius))
+        check_nonzero_vectors(f"{name}.axis", param_keyframe_values(self.axis))
+
+    def _geometry(self, t):
+        c = evaluate(self.centre, t)
+        a = _unit(evaluate(self.axis, t))
+        return c, a, evaluate(self.core_radius, t)
+
+    def _perp(self, X, c, a, k):
+        """Offset from line k projected perpendicular to its axis, and its squared length."""
+        dx, dy, dz = X[0] - c[k, 0], X[1] - c[k, 1], X[2] - c[k, 2]
+        s = dx * a[k, 0] + dy * a[k, 1] + dz * a[k, 2]
+        px, py, pz = dx - s * a[k, 0], dy - s * a[k, 1], dz - s * a[k, 2]
+        return (px, py, pz), px * px + py * py + pz * pz
+
+    def _local(self, x, t):
+        """Per-primitive perpendicular offsets p (K, ..., 3), r2 and frames, for potentials."""
+        c, a, rc = self._geometry(t)
+        x = jnp.asarray(x)[..., None, :]
+        d = x - c
+        p = d - jnp.sum(d * a, -1, keepdims=True) * a
+        r2 = jnp.sum(p * p, -1)
+        return p, r2, a, rc
+
+
+def _angle(p, e1, e2):
+    """Polar angle of p in the (e1, e2) plane, with a finite gradient on the axis itself."""
+    u, w = jnp.sum(p * e1, -1), jnp.sum(p * e2, -1)
+    on_axis = (u == 0) & (w == 0)
+    return jnp.where(on_axis, 0.0, jnp.arctan2(w, jnp.where(on_axis, 1.0, u)))
+
+
+def _safe_log_r2(r2, tiny=1e-30):
+    return jnp.log(jnp.maximum(r2, tiny))
+
+
+def _line_log_potential(r2, rc, profile):
+    """G(r2) with dG/dr2 = h/2: the regularised ln r (exact for every profile but LO's core)."""
+    if profile == "softened":
+        return 0.5 * jnp.log(r2 + rc * rc)
+    if profile == "compact":
+        c2 = rc * rc
+        s = r2 / c2
+        big_p = s * (4.0 + s * (-3.0 + s * (4.0 / 3.0 - s / 4.0)))
+        inside = 0.5 * jnp.log(c2) + 0.5 * (big_p - 25.0 / 12.0)
+        return jnp.where(s < 1.0, inside, 0.5 * _safe_log_r2(r2))
+    return 0.5 * _safe_log_r2(r2)  # Lamb-Oseen: the singular ln r, valid outside the core
+
+
+class LineSource(_LineGroup):
+    """Line sources (a > 0) and sinks (a < 0) along lines (eq 2): v_r = a / (2 pi r).
+
+    Arguments:
+        centre: a point on each line in m, shape (K, 3) (or a Track (M, K, 3)).
+        strength: a, the volume flux per unit length in m^2/s; a number or shape (K,).
+        axis: line directions, shape (K, 3) or (3,) for all; default z. Need not be unit.
+        core_radius: R_c in m, a number or shape (K,); default 0.05.
+        profile: core profile, see :mod:`aerodiff.flow.profiles`; default ``"compact"``.
+
+    Flux through a coaxial cylinder of radius R, per unit length: a g(R).
+    """
+
+    strength: Float[Array, " K"] | Track
+
+    def __init__(self, centre, strength, axis=None, core_radius=0.05, profile="compact",
+                 window: Window | None = None):
+        self._init_line(centre, axis, core_radius, profile, {"strength": strength}, window)
+
+    def _field(self, X, t):
+        c, a, rc = self._geometry(t)
+        q = evaluate(self.strength, t) * INV_2PI
+
+        def term(k):
+            p, r2 = self._perp(X, c, a, k)
+            f = q[k] * _profiles.line_radial(r2, rc[k], self.profile)[0]
+            return f * p[0], f * p[1], f * p[2]
+
+        return _sum_over(self.size, term, X)
+
+    def potential(self, x, t=0.0):
+        _, r2, _, rc = self._local(x, t)
+        g = _line_log_potential(r2, rc, self.profile)
+        return jnp.sum(evaluate(self.strength, t) * INV_2PI * g, axis=-1)
+
+    def stream_function(self, x, t=0.0):
+        """psi = a theta / (2 pi) (exact outside the core); branch cut along -e1."""
+        p, _, a, _ = self._local(x, t)
+        e1, e2 = _frame(a)
+        return jnp.sum(evaluate(self.strength, t) * INV_2PI * _angle(p, e1, e2), axis=-1)
+
+    def speed_bound(self) -> float:
+        peak = _profiles.peak_factors("line", self.profile)[0]
+        return _max_abs(self.strength) * INV_2PI / _min(self.core_radius) * peak * 1.01
+
+
+class LineVortex(_LineGroup):
+    """Line vortices (eq 3): v_theta = b / (2 pi r), right-handed about ``axis``.
+
+    Arguments:
+        centre: a point on each line in m, shape (K, 3) (or a Track (M, K, 3)).
+        strength: b, the circulation in m^2/s; a number or shape (K,).
+        axis: line directions, shape (K, 3) or (3,) for all; default z.
+        core_radius: R_c in m, a number or shape (K,); default 0.05.
+        profile: core profile; default ``"compact"``.
+
+    Circulation around a coaxial circle of radius R: b g(R).
+    """
+
+    strength: Float[Array, " K"] | Track
+
+    def __init__(self, centre, strength, axis=None, core_radius=0.05, profile="compact",
+                 window: Window | None = None):
+        self._init_line(centre, axis, core_radius, profile, {"strength": strength}, window)
+
+    def _field(self, X, t):
+        c, a, rc = self._geometry(t)
+        q = evaluate(self.strength, t) * INV_2PI
+
+        def term(k):
+            p, r2 = self._perp(X, c, a, k)
+            f = q[k] * _profiles.line_radial(r2, rc[k], self.profile)[0]
+            ax, ay, az = a[k, 0], a[k, 1], a[k, 2]
+            # axis x p == axis x d: the axial part drops out of the cross product
+            return (f * (ay * p[2] - az * p[1]), f * (az * p[0] - ax * p[2]),
+                    f * (ax * p[1] - ay * p[0]))
+
+        return _sum_over(self.size, term, X)
+
+    def potential(self, x, t=0.0):
+        """phi = b theta / (2 pi): multivalued (cut along -e1), exact outside the core only."""
+        p, _, a, _ = self._local(x, t)
+        e1, e2 = _frame(a)
+        return jnp.sum(evaluate(self.strength, t) * INV_2PI * _angle(p, e1, e2), axis=-1)
+
+    def stream_function(self, x, t=0.0):
+        """psi = -b G(r) / (2 pi), the regularised -b ln r / (2 pi): valid everywhere."""
+        _, r2, _, rc = self._local(x, t)
+        g = _line_log_potential(r2, rc, self.profile)
+        return -jnp.sum(evaluate(self.strength, t) * INV_2PI * g, axis=-1)
+
+    def speed_bound(self) -> float:
+        peak = _profiles.peak_factors("line", self.profile)[0]
+        return _max_abs(self.strength) * INV_2PI / _min(self.core_radius) * peak * 1.01
+
+
+class LineDoublet(_LineGroup):
+    """Line doublets: the flow around a circular cylinder when added to a uniform flow.
+
+    phi = (m . p) h(r^2) / (2 pi) with p the offset perpendicular to the axis; singular
+    h = 1/r^2. A uniform flow U plus a doublet of moment m = 2 pi U R^2 (parallel to U) is
+    the potential flow past a cylinder of radius R (use :meth:`cylinder`).
+
+    Arguments:
+        centre: points on the lines in m, shape (K, 3).
+        moment: m in m^3/s, shape (K, 3); its part along ``axis`` is ignored.
+        axis, core_radius, profile: as for :class:`LineSource`.
+    """
+
+    moment: Float[Array, "K 3"] | Track
+
+    def __init__(self, centre, moment, axis=None, core_radius=0.05, profile="compact",
+                 window: Window | None = None):
+        cls = type(self).__name__
+        k = _group_size(cls, centre)
+        self._init_line(centre, axis, core_radius, profile, {}, window)
+        self.moment = _vector_param(f"{cls}.moment", moment, k)
+        check_same_size(cls, {"centre": k, "moment": param_shape(self.moment)[0]})
+
+    @classmethod
+    def cylinder(cls, centre, radius, velocity, axis=(0.0, 0.0, 1.0), core_fraction=0.5):
+        """The doublet that turns the uniform ``velocity`` around a cylinder of ``radius``."""
+        c = jnp.atleast_2d(jnp.asarray(centre, jnp.result_type(float)))
+        u = jnp.asarray(velocity, jnp.result_type(float))
+        r = jnp.broadcast_to(jnp.asarray(radius, u.dtype), c.shape[:1])
+        m = 2 * math.pi * r[:, None] ** 2 * u
+        return cls(c, m, axis=axis, core_radius=core_fraction * r)
+
+    def _moment(self, a, t):
+        m = evaluate(self.moment, t)
+        return m - jnp.sum(m * a, -1, keepdims=True) * a
+
+    def _field(self, X, t):
+        c, a, rc = self._geometry(t)
+        m = self._moment(a, t) * INV_2PI
+
+        def term(k):
+            p, r2 = self._perp(X, c, a, k)
+            h, dh = _profiles.line_radial(r2, rc[k], self.profile)
+            mp = m[k, 0] * p[0] + m[k, 1] * p[1] + m[k, 2] * p[2]
+            f = 2.0 * dh * mp
+            return h * m[k, 0] + f * p[0], h * m[k, 1] + f * p[1], h * m[k, 2] + f * p[2]
+
+        return _sum_over(self.size, term, X)
+
+    def potential(self, x, t=0.0):
+        p, r2, a, rc = self._local(x, t)
+        h = _profiles.line_radial(r2, rc, self.profile)[0]
+        m = self._moment(a, t)
+        return jnp.sum(jnp.sum(p * m, -1) * h * INV_2PI, axis=-1)
+
+    def stream_function(self, x, t=0.0):
+        """psi = -((m x p) . axis) / (2 pi r^2): exact outside the core."""
+        p, r2, a, rc = self._local(x, t)
+        h = jnp.where(r2 > 0, 1.0 / jnp.where(r2 > 0, r2, 1.0), 0.0)
+        m = self._moment(a, t)
+        return -jnp.sum(jnp.sum(jnp.cross(m, p) * a, -1) * h * INV_2PI, axis=-1)
+
+    def speed_bound(self) -> float:
+        peak = _profiles.peak_factors("line", self.profile)[1]
+        vals = np.asarray(param_keyframe_values(self.moment))
+        return float(np.max(np.linalg.norm(vals, axis=-1))) * INV_2PI / _min(
+            self.core_radius) ** 2 * peak * 1.01
+
+
+class _PointGroup(AbstractPrimitive):
+    centre: Float[Array, "K 3"] | Track
+    core_radius: Float[Array, " K"] | Track
+    profile: str = eqx.field(static=True)
+    window: Window | None
+
+    def _init_point(self, centre, core_radius, profile, window=None):
+        cls = type(self).__name__
+        self.window = _check_window(f"{cls}.window", window)
+        k = _group_size(cls, centre)
+        self.centre = _vector_param(f"{cls}.centre", centre, k)
+        self.core_radius = _strength_param(f"{cls}.core_radius", core_radius, k)
+        if profile not in _profiles.POINT_PROFILES:
+            raise ValueError(
+                f"{cls}.profile must be one of {_profiles.POINT_PROFILES}, got {profile!r}"
+            )
+        self.profile = profile
+        return k
+
+    @property
+    def size(self) -> int:
+        return param_shape(self.centre)[0]
+
+    def validate(self, name: str) -> None:
+        check_positive(f"{name}.core_radius", param_keyframe_values(self.core_radius))
+
+    def _offset(self, X, c, k):
+        dx, dy, dz = X[0] - c[k, 0], X[1] - c[k, 1], X[2] - c[k, 2]
+        return (dx, dy, dz), dx * dx + dy * dy + dz * dz
+
+
+class PointSource(_PointGroup):
+    """Point sources (a > 0) and sinks (a < 0) in 3D: v = a r_hat / (4 pi r^2).
+
+    Arguments:
+        centre: positions in m, shape (K, 3) (or a Track (M, K, 3)).
+        strength: a, the volume flux in m^3/s; a number or shape (K,).
+        core_radius: R_c in m, a number or shape (K,); default 0.05.
+        profile: ``"compact"`` (default) or ``"softened"``.
+
+    Flux through a sphere of radius R around the centre: a g(R).
+    """
+
+    strength: Float[Array, " K"] | Track
+
+    def __init__(self, centre, strength, core_radius=0.05, profile="compact",
+                 window: Window | None = None):
+        k = self._init_point(centre, core_radius, profile, window)
+        self.strength = _strength_param("PointSource.strength", strength, k)
+        check_same_size("PointSource", {"centre": k, "strength": param_shape(self.strength)[0],
+                                        "core_radius": param_shape(self.core_radius)[0]})
+        self.validate("PointSource")
+
+    def _field(self, X, t):
+        c = evaluate(self.centre, t)
+        rc = evaluate(self.core_radius, t)
+        q = evaluate(self.strength, t) * INV_4PI
+
+        def term(k):
+            d, r2 = self._offset(X, c, k)
+            f = q[k] * _profiles.point_radial(r2, rc[k], self.profile)[0]
+            return f * d[0], f * d[1], f * d[2]
+
+        return _sum_over(self.size, term, X)
+
+    def potential(self, x, t=0.0):
+        c = evaluate(self.centre, t)
+        rc = evaluate(self.core_radius, t)
+        d = jnp.asarray(x)[..., None, :] - c
+        r2 = jnp.sum(d * d, -1)
+        g = _point_inverse_r(r2, rc, self.profile)
+        return jnp.sum(evaluate(self.strength, t) * INV_4PI * g, axis=-1)
+
+    def speed_bound(self) -> float:
+        peak = _profiles.peak_factors("point", self.profile)[0]
+        return _max_abs(self.strength) * INV_4PI / _min(self.core_radius) ** 2 * peak * 1.01
+
+
+def _point_inverse_r(r2, rc, profile):
+    """G3(r2) with dG3/dr2 = h/2: the regularised -1/r."""
+    if profile == "softened":
+        return -jax.lax.rsqrt(r2 + rc * rc)
+    u = r2 / (rc * rc)
+    q = _profiles._Q
+    big_q = u * (q[0] + u * (q[1] / 2 + u * (q[2] / 3 + u * q[3] / 4)))
+    big_q1 = q[0] + q[1] / 2 + q[2] / 3 + q[3] / 4
+    inside = -1.0 / rc + (big_q - big_q1) / (2.0 * rc)
+    outside = -jax.lax.rsqrt(jnp.where(u < 1.0, rc * rc, r2))
+    return jnp.where(u < 1.0, inside, outside)
+
+
+class PointDoublet(_PointGroup):
+    """Point doublets: the flow around a sphere when added to a uniform flow.
+
+    phi = (m . d) / (4 pi r^3) (regularised in the core). A uniform flow U plus a doublet of
+    moment m = 2 pi U R^3 is the potential flow past a sphere of radius R (:meth:`sphere`).
+
+    Arguments:
+        centre: positions in m, shape (K, 3).
+        moment: m in m^4/s, shape (K, 3).
+        core_radius, profile: as for :class:`PointSource`.
+    """
+
+    moment: Float[Array, "K 3"] | Track
+
+    def __init__(self, centre, moment, core_radius=0.05, profile="compact",
+                 window: Window | None = None):
+        k = self._init_point(centre, core_radius, profile, window)
+        self.moment = _vector_param("PointDoublet.moment", moment, k)
+        check_same_size("PointDoublet", {"centre": k, "moment": param_shape(self.moment)[0],
+                                         "core_radius": param_shape(self.core_radius)[0]})
+        self.validate("PointDoublet")
+
+    @classmethod
+    def sphere(cls, centre, radius, velocity, core_fraction=0.5):
+        """The doublet that turns the uniform ``velocity`` around a sphere of ``radius``."""
+        c = jnp.atleast_2d(jnp.asarray(centre, jnp.result_type(float)))
+        u = jnp.asarray(velocity, jnp.result_type(float))
+        r = jnp.broadcast_to(jnp.asarray(radius, u.dtype), c.shape[:1])
+        return cls(c, 2 * math.pi * r[:, None] ** 3 * u, core_radius=core_fraction * r)
+
+    def _field(self, X, t):
+        c = evaluate(self.centre, t)
+        rc = evaluate(self.core_radius, t)
+        m = evaluate(self.moment, t) * INV_4PI
+
+        def term(k):
+            d, r2 = self._offset(X, c, k)
+            h, dh = _profiles.point_radial(r2, rc[k], self.profile)
+            f = 2.0 * dh * (m[k, 0] * d[0] + m[k, 1] * d[1] + m[k, 2] * d[2])
+            return h * m[k, 0] + f * d[0], h * m[k, 1] + f * d[1], h * m[k, 2] + f * d[2]
+
+        return _sum_over(self.size, term, X)
+
+    def potential(self, x, t=0.0):
+        c = evaluate(self.centre, t)
+        rc = evaluate(self.core_radius, t)
+        d = jnp.asarray(x)[..., None, :] - c
+        h = _profiles.point_radial(jnp.sum(d * d, -1), rc, self.profile)[0]
+        return jnp.sum(jnp.sum(d * evaluate(self.moment, t), -1) * h * INV_4PI, axis=-1)
+
+    def speed_bound(self) -> float:
+        peak = _profiles.peak_factors("point", self.profile)[1]
+        vals = np.asarray(param_keyframe_values(self.moment))
+        return float(np.max(np.linalg.norm(vals, axis=-1))) * INV_4PI / _min(
+            self.core_radius) ** 3 * peak * 1.01
+
+
+__all__ = [
+    "AbstractPrimitive",
+    "LineDoublet",
+    "LineSource",
+    "LineVortex",
+    "PointDoublet",
+    "PointSource",
+    "Uniform",
+    "is_concrete",
+]

@@ -1,0 +1,134 @@
+"""Regularised cores of the singular primitives.
+
+A singular line primitive's field falls off as 1/r and a point primitive's as 1/r^2; both are
+infinite at r = 0, and so are all their derivatives. Each core profile replaces the singular
+radial factor by a smooth one, finite with all its derivatives at r = 0 (in float32 and
+float64, values and gradients alike).
+
+We write every field through one radial function h of the squared distance r2 = r^2:
+
+* line primitives (2D, distance r from the axis): singular h(r2) = 1/r2, so that the
+  source field is a/(2 pi) d h and the vortex field b/(2 pi) (axis x d) h;
+* point primitives (3D): singular h(r2) = r2^(-3/2), the source field a/(4 pi) d h.
+
+The fraction g(R) = r2 h (lines) or r^3 h (points) at r = R is the share of the singular
+circulation (vortex) or flux (source) that a circle or sphere of radius R encloses:
+circulation(R) = b g(R), flux(R) = a g(R).
+
+Profiles (``core_radius`` = R_c):
+
+* ``"compact"`` (default): a polynomial blend inside R_c, exactly the singular field for
+  r >= R_c. Lines: g = 1 - (1 - s)^4 with s = r^2 / R_c^2 (C3 at r = R_c). Points:
+  g = rho^3 (105 - 189 u + 135 u^2 - 35 u^3) / 16 with rho = r / R_c, u = rho^2 (C3 at R_c).
+* ``"lamb_oseen"`` (lines only): g = 1 - exp(-r^2 / R_c^2), the Lamb-Oseen vortex; within
+  1e-6 relative of the singular field beyond 3.72 R_c.
+* ``"softened"``: lines g = r^2 / (r^2 + R_c^2) (the peer benchmark's 1/(r^2 + rc^2) field),
+  points g = r^3 / (r^2 + R_c^2)^(3/2) (Plummer). Never exactly singular: the relative
+  difference at r is R_c^2 / r^2 (lines).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import jax.numpy as jnp
+import numpy as np
+
+Profile = Literal["compact", "lamb_oseen", "softened"]
+LINE_PROFILES = ("compact", "lamb_oseen", "softened")
+POINT_PROFILES = ("compact", "softened")
+
+# Point-core polynomial q(u), u = (r / R_c)^2: g = rho^3 q(u) meets g(1) = 1 and g', g'', g'''
+# = 0 at rho = 1 (solve the 4x4 Hermite conditions on rho^3, rho^5, rho^7, rho^9).
+_Q = (105.0 / 16, -189.0 / 16, 135.0 / 16, -35.0 / 16)
+
+
+def line_radial(r2, core, profile: str):
+    """h(r2) and dh/dr2 for line primitives. ``r2`` any shape, ``core`` broadcastable."""
+    c2 = core * core
+    if profile == "softened":
+        h = 1.0 / (r2 + c2)
+        return h, -h * h
+    if profile == "compact":
+        s = r2 / c2
+        inside = s < 1.0
+        r2s = jnp.where(inside, c2, r2)  # the singular branch never sees r = 0
+        inv = 1.0 / r2s
+        p = 4.0 + s * (-6.0 + s * (4.0 - s))
+        dp = -6.0 + s * (8.0 - 3.0 * s)
+        h = jnp.where(inside, p / c2, inv)
+        dh = jnp.where(inside, dp / (c2 * c2), -inv * inv)
+        return h, dh
+    if profile == "lamb_oseen":
+        s = r2 / c2
+        small = s < 1e-2
+        ss = jnp.where(small, 1.0, s)
+        e = jnp.exp(-ss)
+        phi1 = jnp.where(small, 1.0 - s / 2 + s * s / 6 - s**3 / 24, -jnp.expm1(-ss) / ss)
+        dphi1 = jnp.where(
+            small, -0.5 + s / 3 - s * s / 8 + s**3 / 30, (e * (1.0 + ss) - 1.0) / (ss * ss)
+        )
+        return phi1 / c2, dphi1 / (c2 * c2)
+    raise ValueError(f"unknown line core profile {profile!r}; choose one of {LINE_PROFILES}")
+
+
+def point_radial(r2, core, profile: str):
+    """h(r2) and dh/dr2 for point primitives (singular h = r2^-3/2)."""
+    c2 = core * core
+    if profile == "softened":
+        w = 1.0 / (r2 + c2)
+        h = w * jnp.sqrt(w)
+        return h, -1.5 * h * w
+    if profile == "compact":
+        u = r2 / c2
+        inside = u < 1.0
+        r2s = jnp.where(inside, c2, r2)
+        inv = 1.0 / r2s
+        hs = inv * jnp.sqrt(inv)
+        c3 = c2 * core
+        q = _Q[0] + u * (_Q[1] + u * (_Q[2] + u * _Q[3]))
+        dq = _Q[1] + u * (2 * _Q[2] + u * 3 * _Q[3])
+        h = jnp.where(inside, q / c3, hs)
+        dh = jnp.where(inside, dq / (c3 * c2), -1.5 * hs * inv)
+        return h, dh
+    raise ValueError(f"unknown point core profile {profile!r}; choose one of {POINT_PROFILES}")
+
+
+def line_fraction(radius, core, profile: str):
+    """Share g(R) of the singular circulation / flux enclosed at radius R (lines)."""
+    r2 = jnp.asarray(radius) ** 2
+    return r2 * line_radial(r2, core, profile)[0]
+
+
+def point_fraction(radius, core, profile: str):
+    """Share g(R) of the singular flux through a sphere of radius R (points)."""
+    r = jnp.asarray(radius)
+    return r**3 * point_radial(r * r, core, profile)[0]
+
+
+def _peaks(radial, profile):
+    """max_r of r h (monopole) and of h + 2 r2 |dh| (dipole), in units of the core radius."""
+    rho = np.linspace(1e-4, 20.0, 200_001)
+    h, dh = (np.asarray(a, dtype=np.float64) for a in radial(rho**2, 1.0, profile))
+    return float(np.max(rho * h if radial is line_radial else rho**2 * h)), float(
+        np.max(np.abs(h) + 2 * rho**2 * np.abs(dh))
+    )
+
+
+_PEAK_CACHE: dict[tuple[str, str], tuple[float, float]] = {}
+
+
+def peak_factors(kind: str, profile: str) -> tuple[float, float]:
+    """Dimensionless maxima used to bound a primitive's speed anywhere in space.
+
+    For a line primitive of strength a and core R_c: max |v| = |a| / (2 pi R_c) * first;
+    for a point primitive: |a| / (4 pi R_c^2) * first. Dipoles use the second number with
+    |m| / (2 pi R_c^2) or |m| / (4 pi R_c^3).
+    """
+    key = (kind, profile)
+    if key not in _PEAK_CACHE:
+        import jax
+
+        with jax.ensure_compile_time_eval():
+            _PEAK_CACHE[key] = _peaks(line_radial if kind == "line" else point_radial, profile)
+    return _PEAK_CACHE[key]

@@ -1,0 +1,59 @@
+"""Scene: a flow, named body groups and their environment (what the animator describes)."""
+
+from __future__ import annotations
+
+import keyword
+
+import equinox as eqx
+from jaxtyping import Array, Float
+
+from ._checks import as_float_array
+from .body.base import AbstractBody
+from .body.contact import Ground
+from .flow.field import Flow
+
+
+class Scene(eqx.Module):
+    """Everything that is simulated; also what an optimiser varies.
+
+    Arguments:
+        flow: the :class:`~aerodiff.Flow`.
+        bodies: named body groups, e.g. ``{"leaves": Leaves.random(...), "dust": Particles(...)}``.
+        ground: a :class:`~aerodiff.Ground` plane, or None for none.
+        gravity: m/s^2, shape (3,); default (0, 0, -9.81).
+    """
+
+    flow: Flow
+    bodies: dict[str, AbstractBody]
+    ground: Ground | None
+    gravity: Float[Array, "3"]
+
+    def __init__(self, flow: Flow, bodies: dict[str, AbstractBody], ground: Ground | None = None,
+                 gravity=(0.0, 0.0, -9.81)):
+        if not isinstance(flow, Flow):
+            raise TypeError(f"Scene.flow must be an aerodiff.Flow, got {type(flow).__name__}")
+        if not isinstance(bodies, dict) or not bodies:
+            raise ValueError(
+                "Scene.bodies must be a non-empty dict of named body groups, "
+                "e.g. {'leaves': Leaves.random(...)}"
+            )
+        for name, body in bodies.items():
+            if not isinstance(name, str) or not name.isidentifier() or keyword.iskeyword(name):
+                raise ValueError(f"body group names must be Python identifiers, got {name!r}")
+            if not isinstance(body, AbstractBody):
+                raise TypeError(
+                    f"Scene.bodies[{name!r}] must be a body group (Particles, Leaves), "
+                    f"got {type(body).__name__}"
+                )
+        if ground is not None and not isinstance(ground, Ground):
+            raise TypeError(f"Scene.ground must be an aerodiff.Ground or None, got {ground!r}")
+        self.flow = flow
+        self.bodies = dict(bodies)
+        self.ground = ground
+        self.gravity = as_float_array("Scene.gravity", gravity, (3,))
+
+    def __getitem__(self, name: str) -> AbstractBody:
+        try:
+            return self.bodies[name]
+        except KeyError:
+            raise KeyError(f"no body group {name!r}; the groups are {sorted(self.bodies)}") from None

@@ -1,0 +1,291 @@
+"""simulate(): integrate F = m a for every body group of a scene (eq 10).
+
+Semi-implicit (symplectic) Euler with a fixed step, inside ``jax.lax.scan``:
+v <- v + h a(x, v, t);  x <- x + h v. Every ``save_every`` steps a frame is saved.
+
+Gradients: reverse mode through a scan stores what each step needs for its adjoint. With
+``checkpoint="nested"`` (default) the steps are grouped into chunks of about sqrt(n) steps;
+only the state at chunk boundaries is kept and each chunk is recomputed once during the
+backward pass, so gradient memory grows as sqrt(n) for n steps, at the cost of one extra
+forward pass. ``"step"`` keeps the state of every step (memory linear in n, no extra
+work beyond recomputing each step), ``"none"`` keeps every step's intermediates.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float
+
+from ._checks import is_concrete
+from .body.base import StabilityRates
+from .scene import Scene
+
+Checkpoint = Literal["nested", "step", "none"]
+# Stable when dt^2 omega2 + 2 dt damping < 4; we keep a margin below that limit.
+STABILITY_MARGIN = 0.9
+
+
+class RESULTS(eqx.Enumeration):
+    """Outcome of a simulation."""
+
+    successful = ""
+    nonfinite = (
+        "the state became non-finite (NaN or inf) during the run: the scene is probably too "
+        "stiff for dt (try substeps, a smaller dt or a weaker flow near the bodies)"
+    )
+
+
+class SimulationError(RuntimeError):
+    """A simulation turned non-finite (raised when ``throw=True``)."""
+
+
+class BodyTrajectory(eqx.Module):
+    """Saved frames of one body group.
+
+    Attributes:
+        positions: (F, *S, 3) m; S = (N,) for particles, (L, V) for leaves.
+        velocities: (F, *S, 3) m/s.
+        centroids: (F, B, 3) m, per body (particle positions, leaf centres of mass).
+        orientations: (F, L, 4) unit quaternions (w, x, y, z) of leaves; None for particles.
+    """
+
+    positions: Float[Array, "F ... 3"]
+    velocities: Float[Array, "F ... 3"]
+    centroids: Float[Array, "F B 3"]
+    orientations: Float[Array, "F B 4"] | None = None
+
+
+class Trajectory(eqx.Module):
+    """The saved frames of a simulation.
+
+    Attributes:
+        times: (F,) s, frame times (the first frame is the initial state).
+        bodies: body group name -> :class:`BodyTrajectory`; also ``traj["leaves"]``.
+        finite: (F,) whether every saved state is finite.
+        result: :class:`RESULTS` code (``RESULTS.successful`` or ``RESULTS.nonfinite``).
+    """
+
+    times: Float[Array, " F"]
+    bodies: dict[str, BodyTrajectory]
+    finite: Bool[Array, " F"]
+    result: RESULTS
+
+    def __getitem__(self, name: str) -> BodyTrajectory:
+        try:
+            return self.bodies[name]
+        except KeyError:
+            raise KeyError(f"no body group {name!r}; the groups are {sorted(self.bodies)}") from None
+
+    @property
+    def message(self) -> str:
+        """The result's message ('' on success)."""
+        return RESULTS[self.result]
+
+
+def _scan(body, carry, length: int):
+    if length == 0:
+        return carry
+    return jax.lax.scan(lambda c, _: (body(c), None), carry, None, length=length)[0]
+
+
+def _advance(step, carry, n: int, chunk: int | None):
+    """Apply ``step`` n times; with ``chunk``, checkpoint chunks of that many steps."""
+    if chunk is None or chunk >= n:
+        return _scan(step, carry, n)
+    q, r = divmod(n, chunk)
+    carry = _scan(jax.checkpoint(lambda c: _scan(step, c, chunk)), carry, q)
+    return _scan(step, carry, r)
+
+
+def _frames(frame, carry, n: int, block: int | None):
+    """Run ``frame`` (carry -> carry, out) n times, stacking outputs; optional checkpointed
+    blocks of ``block`` frames."""
+
+    def scan_frames(c, length):
+        return jax.lax.scan(lambda c, _: frame(c), c, None, length=length)
+
+    if block is None or block >= n:
+        return scan_frames(carry, n)
+    q, r = divmod(n, block)
+    carry, outs = jax.lax.scan(
+        lambda c, _: jax.checkpoint(lambda c: scan_frames(c, block))(c), carry, None, length=q
+    )
+    outs = jax.tree.map(lambda a: a.reshape((q * block, *a.shape[2:])), outs)
+    if r:
+        carry, tail = scan_frames(carry, r)
+        outs = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), outs, tail)
+    return carry, outs
+
+
+_TRACES = {"count": 0}  # incremented when the simulator is traced (tests check no retrace)
+
+
+def _state_finite(state) -> Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(state)]))
+
+
+@eqx.filter_jit
+def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint: str):
+    _TRACES["count"] += 1
+    gravity = scene.gravity
+    flow, ground = scene.flow, scene.ground
+
+    def step(carry):
+        i, state = carry
+        t = i * h
+        new = {}
+        for name, body in scene.bodies.items():
+            x, v = state[name]
+            vf = jnp.stack(flow.velocity_components((x[0], x[1], x[2]), t))
+            a = body.accelerations(x, v, vf, gravity)
+            if ground is not None:
+                a = a + ground.accelerations(x, v, h)
+            v = v + h * a
+            new[name] = (x + h * v, v)
+        return i + 1, new
+
+    n_steps = steps_per_frame * n_frames
+    step_chunk = frame_block = None
+    if checkpoint == "step":
+        step = jax.checkpoint(step)
+    elif checkpoint == "nested" and n_steps > 1:
+        chunk = max(1, math.isqrt(n_steps))
+        if chunk >= steps_per_frame:
+            frame_block = max(1, chunk // steps_per_frame)
+        else:
+            step_chunk = chunk
+
+    def frame(carry):
+        carry = _advance(step, carry, steps_per_frame, step_chunk)
+        return carry, (carry[1], _state_finite(carry[1]))
+
+    state0 = {name: body.initial_state() for name, body in scene.bodies.items()}
+    carry0 = (jnp.asarray(0, jnp.int32), state0)
+    _, (states, finite) = _frames(frame, carry0, n_frames, frame_block)
+    states = jax.tree.map(lambda a0, a: jnp.concatenate([a0[None], a]), state0, states)
+    finite = jnp.concatenate([_state_finite(state0)[None], finite])
+    times = jnp.arange(n_frames + 1, dtype=gravity.dtype) * (h * steps_per_frame)
+    bodies = {}
+    for name, body in scene.bodies.items():
+        x, v = states[name]
+        bodies[name] = BodyTrajectory(**body.frames(x, v))
+    result = RESULTS.where(jnp.all(finite), RESULTS.successful, RESULTS.nonfinite)
+    return Trajectory(times, bodies, finite, result)
+
+
+def stability_rates(scene: Scene) -> StabilityRates:
+    """The largest stiffness and damping rates of a scene (concrete values only)."""
+    g = float(np.linalg.norm(np.asarray(scene.gravity)))
+    flow_speed = scene.flow.speed_bound()
+    rates = StabilityRates()
+    for body in scene.bodies.values():
+        v0 = float(np.max(np.abs(np.asarray(body.initial_state()[1])))) * math.sqrt(3)
+        relative = flow_speed + v0 + body.terminal_speed(g)
+        rates = rates + body.stability_rates(relative)
+    if scene.ground is not None:
+        rates = rates + scene.ground.stability_rates()
+    return rates
+
+
+def max_stable_dt(rates: StabilityRates) -> float:
+    """Largest h with h^2 omega2 + 2 h damping <= 4 * STABILITY_MARGIN."""
+    w2, c = rates.omega2, rates.damping
+    limit = 4.0 * STABILITY_MARGIN
+    if w2 <= 0:
+        return math.inf if c <= 0 else limit / (2 * c)
+    return (-2 * c + math.sqrt(4 * c * c + 4 * w2 * limit)) / (2 * w2)
+
+
+def simulate(
+    scene: Scene,
+    t1: float,
+    dt: float,
+    *,
+    save_every: int = 1,
+    substeps: int = 1,
+    checkpoint: Checkpoint = "nested",
+    check_stability: bool = True,
+    throw: bool = True,
+) -> Trajectory:
+    """Simulate ``scene`` from t = 0 to ``t1`` s with frames every ``save_every * dt`` s.
+
+    Arguments:
+        scene: the :class:`~aerodiff.Scene`.
+        t1: end time in s; must be a whole number of steps ``dt``.
+        dt: the frame step in s; each is split into ``substeps`` integration steps.
+        save_every: save a frame every this many steps (t1 / dt must be a multiple).
+        substeps: integration steps per ``dt`` (for stiff scenes).
+        checkpoint: gradient memory strategy, ``"nested"`` (sqrt(n) memory, default),
+            ``"step"`` or ``"none"``; see the module docstring.
+        check_stability: refuse, before tracing, a scene too stiff for the step
+            (springs, ground contact, drag at the flow's peak speed), with the largest
+            stable step and the substeps that would do.
+        throw: raise :class:`SimulationError` if the state turns non-finite; otherwise the
+            trajectory's ``result`` says so.
+
+    Returns:
+        A :class:`Trajectory` with F = t1 / (dt save_every) + 1 frames.
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"simulate: scene must be an aerodiff.Scene, got {type(scene).__name__}")
+    for name, value in (("t1", t1), ("dt", dt)):
+        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"simulate: {name} must be a positive number of seconds, got {value!r}")
+    for name, value in (("save_every", save_every), ("substeps", substeps)):
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"simulate: {name} must be a positive integer, got {value!r}")
+    if checkpoint not in ("nested", "step", "none"):
+        raise ValueError(
+            f"simulate: checkpoint must be 'nested', 'step' or 'none', got {checkpoint!r}"
+        )
+    n_steps = round(t1 / dt)
+    if n_steps < 1 or abs(n_steps * dt - t1) > 1e-6 * max(1.0, t1):
+        raise ValueError(
+            f"simulate: t1 = {t1} s is not a whole number of steps dt = {dt} s "
+            f"(t1 / dt = {t1 / dt:.6g})"
+        )
+    if n_steps % save_every:
+        divisors = [d for d in range(1, min(n_steps, 64) + 1) if n_steps % d == 0]
+        raise ValueError(
+            f"simulate: save_every = {save_every} does not divide the {n_steps} steps; "
+            f"choose one of {divisors}"
+        )
+    h = dt / substeps
+    if check_stability and is_concrete(scene):
+        rates = stability_rates(scene)
+        h_max = max_stable_dt(rates)
+        if h > h_max:
+            need = math.ceil(dt / h_max)
+            raise ValueError(
+                f"simulate: the scene is too stiff for dt = {dt:.4g} s with substeps = "
+                f"{substeps} (largest stable step {h_max:.3g} s; stiffness omega^2 = "
+                f"{rates.omega2:.3g} 1/s^2, damping {rates.damping:.3g} 1/s at the flow's "
+                f"peak speed {scene.flow.speed_bound():.3g} m/s). Use substeps={need} "
+                f"(or dt <= {h_max * substeps:.3g}), soften springs or ground, weaken the "
+                "flow near the bodies, or pass check_stability=False."
+            )
+    traj = _run(scene, h, save_every * substeps, n_steps // save_every, checkpoint)
+    if not throw:
+        return traj
+    if is_concrete(traj.finite):
+        finite = np.asarray(traj.finite)
+        if not finite.all():
+            k = int(np.argmin(finite))
+            raise SimulationError(
+                f"simulate: {RESULTS[traj.result]}. First non-finite frame: {k} at "
+                f"t = {float(traj.times[k]):.4g} s (dt = {dt:.4g} s, substeps = {substeps})."
+            )
+        return traj
+    ok = jnp.all(traj.finite)
+    bodies = {
+        name: eqx.tree_at(lambda b: b.positions, b,
+                          eqx.error_if(b.positions, ~ok, "simulate: " + RESULTS[RESULTS.nonfinite]))
+        for name, b in traj.bodies.items()
+    }
+    return eqx.tree_at(lambda t: t.bodies, traj, bodies)
