@@ -17,6 +17,7 @@ from .flow import (
     LineVortex as LineVortex,
     PointDoublet as PointDoublet,
     PointSource as PointSource,
+    SpiralVortex as SpiralVortex,
     Track as Track,
     Uniform as Uniform,
     Window as Window,

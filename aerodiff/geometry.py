@@ -7,12 +7,28 @@ finite everywhere (no square root of zero is differentiated).
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ._checks import as_float_array, check_nonzero_vectors, check_positive
+
+
+def _pointwise(method):
+    """Evaluate ``method(self, x)`` for one point x (3,) and map it over x of shape (..., 3).
+
+    Keeps the formulas free of implicit rank broadcasting ((..., 3) against (3,)).
+    """
+
+    @functools.wraps(method)
+    def wrapper(self, x):
+        return jnp.vectorize(functools.partial(method, self), signature="(3)->()")(
+            jnp.asarray(x))
+
+    return wrapper
 
 
 def _safe_norm(v, axis=-1, keepdims=False):
@@ -59,6 +75,7 @@ class Point(AbstractRegion):
         self.tolerance = as_float_array("Point.tolerance", tolerance, ())
         check_positive("Point.tolerance", self.tolerance)
 
+    @_pointwise
     def signed_distance(self, x):
         return _safe_norm(jnp.asarray(x) - self.centre) - self.tolerance
 
@@ -77,6 +94,7 @@ class Sphere(AbstractRegion):
         self.radius = as_float_array("Sphere.radius", radius, ())
         check_positive("Sphere.radius", self.radius)
 
+    @_pointwise
     def signed_distance(self, x):
         return _safe_norm(jnp.asarray(x) - self.centre) - self.radius
 
@@ -84,7 +102,7 @@ class Sphere(AbstractRegion):
         k1, k2 = jax.random.split(key)
         d = _unit(jax.random.normal(k1, (n, 3)))
         r = self.radius * jax.random.uniform(k2, (n, 1)) ** (1.0 / 3.0)
-        return self.centre + r * d
+        return self.centre[None, :] + r * d
 
 
 class Box(AbstractRegion):
@@ -98,6 +116,7 @@ class Box(AbstractRegion):
         self.hi = as_float_array("Box.hi", hi, (3,))
         check_positive("Box.hi - Box.lo (size)", self.hi - self.lo, allow_zero=True)
 
+    @_pointwise
     def signed_distance(self, x):
         centre, half = 0.5 * (self.lo + self.hi), 0.5 * (self.hi - self.lo)
         q = jnp.abs(jnp.asarray(x) - centre) - half
@@ -127,6 +146,7 @@ class Cylinder(AbstractRegion):
         check_nonzero_vectors("Cylinder.axis", self.axis)
         check_positive("Cylinder.radius", self.radius)
 
+    @_pointwise
     def signed_distance(self, x):
         length = _safe_norm(self.axis)
         a = self.axis / length
@@ -143,7 +163,8 @@ class Cylinder(AbstractRegion):
         r = self.radius * jnp.sqrt(jax.random.uniform(k1, (n, 1)))
         th = 2 * jnp.pi * jax.random.uniform(k2, (n, 1))
         s = jax.random.uniform(k3, (n, 1))
-        return self.centre + s * self.axis + r * (jnp.cos(th) * e1 + jnp.sin(th) * e2)
+        return self.centre[None, :] + s * self.axis[None, :] + r * (
+            jnp.cos(th) * e1[None, :] + jnp.sin(th) * e2[None, :])
 
 
 class Disk(AbstractRegion):
@@ -165,15 +186,18 @@ class Disk(AbstractRegion):
         self.radius = as_float_array("Disk.radius", radius, ())
         check_positive("Disk.radius", self.radius)
 
+    @_pointwise
     def height(self, x):
         """Signed height above the disk's plane along the normal, m."""
         return jnp.sum((jnp.asarray(x) - self.centre) * self.normal, -1)
 
+    @_pointwise
     def radial_distance(self, x):
         """Distance from the disk's axis, m."""
         d = jnp.asarray(x) - self.centre
         return _safe_norm(d - self.height(x)[..., None] * self.normal)
 
+    @_pointwise
     def signed_distance(self, x):
         q = jnp.stack([self.radial_distance(x) - self.radius, jnp.abs(self.height(x))], -1)
         return _safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, -1), 0.0)
@@ -183,4 +207,4 @@ class Disk(AbstractRegion):
         e1, e2 = perpendicular_frame(self.normal)
         r = self.radius * jnp.sqrt(jax.random.uniform(k1, (n, 1)))
         th = 2 * jnp.pi * jax.random.uniform(k2, (n, 1))
-        return self.centre + r * (jnp.cos(th) * e1 + jnp.sin(th) * e2)
+        return self.centre[None, :] + r * (jnp.cos(th) * e1[None, :] + jnp.sin(th) * e2[None, :])

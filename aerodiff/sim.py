@@ -5,10 +5,11 @@ v <- v + h a(x, v, t);  x <- x + h v. Every ``save_every`` steps a frame is save
 
 Gradients: reverse mode through a scan stores what each step needs for its adjoint. With
 ``checkpoint="nested"`` (default) the steps are grouped into chunks of about sqrt(n) steps;
-only the state at chunk boundaries is kept and each chunk is recomputed once during the
-backward pass, so gradient memory grows as sqrt(n) for n steps, at the cost of one extra
-forward pass. ``"step"`` keeps the state of every step (memory linear in n, no extra
-work beyond recomputing each step), ``"none"`` keeps every step's intermediates.
+only the state at chunk boundaries is kept, each chunk is recomputed once during the
+backward pass and each step once more inside it, so gradient memory grows as sqrt(n) for n
+steps at the cost of two extra forward passes. ``"step"`` keeps the state of every step
+(memory linear in n, one extra forward pass; the fastest gradient while memory allows),
+``"none"`` keeps every step's intermediates (memory-hungry, rarely faster).
 """
 
 from __future__ import annotations
@@ -137,17 +138,19 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
     flow, ground = scene.flow, scene.ground
 
     def step(carry):
+        # The carry holds each coordinate as its own array: stacked (3, *S) carries make
+        # XLA:CPU emit one concatenate loop that recomputes the shared flow terms for every
+        # component (measured 7x slower); the bodies' stacks below are sliced away again.
         i, state = carry
         t = i * h
         new = {}
         for name, body in scene.bodies.items():
-            x, v = state[name]
-            vf = jnp.stack(flow.velocity_components((x[0], x[1], x[2]), t))
-            a = body.accelerations(x, v, vf, gravity)
+            xs, vs = state[name]
+            a = body.accelerations(xs, vs, flow.velocity_components(xs, t), gravity)
             if ground is not None:
-                a = a + ground.accelerations(x, v, h)
-            v = v + h * a
-            new[name] = (x + h * v, v)
+                a = tuple(p + q for p, q in zip(a, ground.accelerations(xs, vs, h), strict=True))
+            v_new = tuple(vs[j] + h * a[j] for j in range(3))
+            new[name] = (tuple(xs[j] + h * v_new[j] for j in range(3)), v_new)
         return i + 1, new
 
     n_steps = steps_per_frame * n_frames
@@ -155,6 +158,9 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
     if checkpoint == "step":
         step = jax.checkpoint(step)
     elif checkpoint == "nested" and n_steps > 1:
+        # Steps are checkpointed too: storing a whole chunk's intermediates for its adjoint
+        # overflows the caches and ran 3x slower than recomputing each step once more.
+        step = jax.checkpoint(step)
         chunk = max(1, math.isqrt(n_steps))
         if chunk >= steps_per_frame:
             frame_block = max(1, chunk // steps_per_frame)
@@ -165,7 +171,8 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
         carry = _advance(step, carry, steps_per_frame, step_chunk)
         return carry, (carry[1], _state_finite(carry[1]))
 
-    state0 = {name: body.initial_state() for name, body in scene.bodies.items()}
+    state0 = {name: tuple(tuple(a) for a in body.initial_state())
+              for name, body in scene.bodies.items()}
     carry0 = (jnp.asarray(0, jnp.int32), state0)
     _, (states, finite) = _frames(frame, carry0, n_frames, frame_block)
     states = jax.tree.map(lambda a0, a: jnp.concatenate([a0[None], a]), state0, states)
@@ -173,7 +180,7 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
     times = jnp.arange(n_frames + 1, dtype=gravity.dtype) * (h * steps_per_frame)
     bodies = {}
     for name, body in scene.bodies.items():
-        x, v = states[name]
+        x, v = (jnp.stack(c, axis=1) for c in states[name])  # (F, 3, *S)
         bodies[name] = BodyTrajectory(**body.frames(x, v))
     result = RESULTS.where(jnp.all(finite), RESULTS.successful, RESULTS.nonfinite)
     return Trajectory(times, bodies, finite, result)

@@ -2,8 +2,9 @@
 
 Bodies know nothing of flows: the simulator evaluates the fluid velocity at a body's mass
 points and hands it to :meth:`AbstractBody.accelerations`. Inside the simulator positions
-and velocities are *component-major*, shape (3, *S) for mass points of shape S, because
-per-coordinate arrays fuse into one fast loop on XLA:CPU.
+and velocities are *components*: a 3-tuple of arrays of shape S for mass points of shape S.
+Per-coordinate arrays fuse into one fast loop on XLA:CPU; a stacked (3, *S) array is
+computed by a concatenating loop that evaluates the shared flow terms once per component.
 """
 
 from __future__ import annotations
@@ -38,12 +39,12 @@ class AbstractBody(eqx.Module):
         """Initial positions and velocities, component-major (3, *S)."""
 
     @abc.abstractmethod
-    def accelerations(self, x, v, fluid_velocity, gravity) -> Float[Array, "3 ..."]:
-        """Accelerations (m/s^2) of the mass points, component-major (3, *S).
+    def accelerations(self, x, v, fluid_velocity, gravity) -> tuple[Array, Array, Array]:
+        """Accelerations (m/s^2) of the mass points as components (3-tuple, shape S each).
 
         Arguments:
-            x, v: positions (m) and velocities (m/s), component-major (3, *S).
-            fluid_velocity: the flow's velocity at ``x``, (3, *S).
+            x, v: positions (m) and velocities (m/s), 3-tuples of arrays of shape S.
+            fluid_velocity: the flow's velocity at ``x``, a 3-tuple like ``x``.
             gravity: (3,) m/s^2.
         """
 

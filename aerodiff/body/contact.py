@@ -53,8 +53,9 @@ class Ground(eqx.Module):
         check_positive("Ground.softness", self.softness)
         check_positive("Ground.slip_speed", self.slip_speed)
 
-    def accelerations(self, x, v, dt) -> Float[Array, "3 ..."]:
-        """Contact acceleration (m/s^2) of component-major points x, v (3, *S) for step dt."""
+    def accelerations(self, x, v, dt) -> tuple[Array, Array, Array]:
+        """Contact acceleration (m/s^2) of points given as components x, v (3-tuples of
+        arrays of shape S), for a step of dt s."""
         w = self.softness
         depth_over_w = (self.height - x[2]) / w
         penetration = w * jax.nn.softplus(depth_over_w)
@@ -63,7 +64,7 @@ class Ground(eqx.Module):
         slip2 = v[0] * v[0] + v[1] * v[1] + self.slip_speed**2
         rate = self.friction * normal * jax.lax.rsqrt(slip2)
         rate = rate / (1.0 + rate * dt)  # never more than stops the point within a step
-        return jnp.stack([-rate * v[0], -rate * v[1], normal])
+        return -rate * v[0], -rate * v[1], normal
 
     def stability_rates(self) -> StabilityRates:
         return StabilityRates(float(self.stiffness), float(self.damping))

@@ -240,17 +240,19 @@ class Leaves(AbstractBody):
                 raise ValueError(f"Leaves.random: {name} must be a (low, high) pair, got {rng!r}")
         lengths, aspects = u(keys[0], length), u(keys[1], aspect)
         masses, domes = u(keys[2], mass), u(keys[3], dome)
-        base, tris = leaf_template(1.0, 1.0, 0.0)
-        base = jnp.asarray(base)
+        base_np, tris = leaf_template(1.0, 1.0, 0.0)
+        base = jnp.asarray(base_np)
         verts = base[None] * jnp.stack([lengths, lengths * aspects, lengths], -1)[:, None]
         verts = verts.at[:, 0, 2].set(domes * lengths)
         # vertex shares of the area, jittered, normalised to each leaf's total mass
         shares = np.zeros(base.shape[0])
         for tri in tris:
-            shares[list(tri)] += 1.0 / 3.0
+            # a third of each triangle's area; scaling x and y scales every area alike
+            a, b, c = base_np[list(tri)]
+            shares[list(tri)] += np.linalg.norm(np.cross(b - a, c - a)) / 6.0
         jitter = 1.0 + mass_jitter * jax.random.uniform(
             keys[4], (n, base.shape[0]), minval=-1.0, maxval=1.0)
-        w = jnp.asarray(shares) * jitter
+        w = jnp.asarray(shares)[None] * jitter
         vmass = masses[:, None] * w / jnp.sum(w, -1, keepdims=True)
         com = jnp.sum(vmass[..., None] * verts, 1) / jnp.sum(vmass, -1)[:, None]
         rot = _random_rotations(keys[5], n, flat)
@@ -275,34 +277,38 @@ class Leaves(AbstractBody):
         return to_component_major(self.positions), to_component_major(self.velocities)
 
     def accelerations(self, x, v, fluid_velocity, gravity):
+        x, v, fluid_velocity = (jnp.stack(c) for c in (x, v, fluid_velocity))  # (3, L, V)
         n_verts = x.shape[-1]
         force = [jnp.zeros_like(x[:, :, 0]) for _ in range(n_verts)]  # (3, L) each
         for i, j, k in self.triangles:
             xi, xj, xk = x[:, :, i], x[:, :, j], x[:, :, k]
             n_raw = _cross(xj - xi, xk - xi)
             twice_area = _norm(n_raw)
-            normal = n_raw / jnp.maximum(twice_area, 1e-12)
+            normal = n_raw / jnp.maximum(twice_area, 1e-12)[None]
             area = 0.5 * twice_area
             v_rel = (fluid_velocity[:, :, i] + fluid_velocity[:, :, j] + fluid_velocity[:, :, k]
                      - v[:, :, i] - v[:, :, j] - v[:, :, k]) / 3.0
             vn_scalar = jnp.sum(v_rel * normal, 0)
-            v_n = vn_scalar * normal
+            v_n = vn_scalar[None] * normal
             v_t = v_rel - v_n
             speed = _norm(v_rel) if self.normal_force == "paper" else jnp.abs(vn_scalar)
-            f = area * (self.normal_drag * speed * v_n + self.tangential_drag * v_t) / 3.0
+            # per-leaf scalars (L,) broadcast over the component axis of (3, L)
+            f = ((area * self.normal_drag * speed / 3.0)[None] * v_n
+                 + (area * self.tangential_drag / 3.0)[None] * v_t)
             force[i] = force[i] + f
             force[j] = force[j] + f
             force[k] = force[k] + f
         for s, (i, j) in enumerate(self.springs):
             d = x[:, :, j] - x[:, :, i]
             length = _norm(d)
-            unit = d / jnp.maximum(length, 1e-12)
+            unit = d / jnp.maximum(length, 1e-12)[None]
             closing = jnp.sum((v[:, :, j] - v[:, :, i]) * unit, 0)
             f = (self.stiffness[:, s] * (length - self.rest_lengths[:, s])
-                 + self.damping[:, s] * closing) * unit
+                 + self.damping[:, s] * closing)[None] * unit
             force[i] = force[i] + f
             force[j] = force[j] - f
-        return jnp.stack(force, -1) / self.masses + gravity[:, None, None]
+        acc = jnp.stack(force, -1) / self.masses[None] + gravity[:, None, None]
+        return acc[0], acc[1], acc[2]
 
     def vertex_areas(self) -> np.ndarray:
         """Area (m^2) attributed to each vertex (a third of each adjacent triangle), (L, V)."""

@@ -58,7 +58,7 @@ class Particles(AbstractBody):
 
     def accelerations(self, x, v, fluid_velocity, gravity):
         rate = self.drag / self.mass
-        return rate * (fluid_velocity - v) + gravity[:, None]
+        return tuple(rate * (fluid_velocity[c] - v[c]) + gravity[c] for c in range(3))
 
     def stability_rates(self, relative_speed: float) -> StabilityRates:
         if not is_concrete((self.drag, self.mass)):

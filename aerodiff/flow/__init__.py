@@ -8,6 +8,7 @@ from .primitives import (
     LineVortex as LineVortex,
     PointDoublet as PointDoublet,
     PointSource as PointSource,
+    SpiralVortex as SpiralVortex,
     Uniform as Uniform,
 )
 from .tracks import Track as Track

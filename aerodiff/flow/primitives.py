@@ -17,6 +17,7 @@ into one loop and runs several times faster than an (N, K) broadcast.
 from __future__ import annotations
 
 import abc
+import functools
 import math
 
 import equinox as eqx
@@ -44,6 +45,23 @@ INV_4PI = 1.0 / (4.0 * math.pi)
 UNROLL_MAX = 32
 
 
+def _pointwise(method):
+    """Evaluate ``method(self, x, t, ...)`` for one point x (3,), mapped over x (..., 3).
+
+    The potentials and stream functions combine x with (K, 3) parameters; written for one
+    point they need no implicit rank broadcasting.
+    """
+
+    @functools.wraps(method)
+    def wrapper(self, x, t=0.0, **kwargs):
+        def one(xi):
+            return method(self, xi, t, **kwargs)
+
+        return jnp.vectorize(one, signature="(3)->()")(jnp.asarray(x))
+
+    return wrapper
+
+
 def split(x) -> Components:
     x = jnp.asarray(x)
     if x.ndim == 0 or x.shape[-1] != 3:
@@ -51,21 +69,20 @@ def split(x) -> Components:
     return x[..., 0], x[..., 1], x[..., 2]
 
 
-def _sum_over(k_count: int, term, X: Components) -> Components:
-    """sum_k term(k) over the K primitives of a group, unrolled or rolled."""
+def _sum_over(k_count: int, term, X: Components, width: int = 3) -> tuple[Array, ...]:
+    """sum_k term(k) (a tuple of ``width`` arrays) over the K primitives of a group,
+    unrolled up to UNROLL_MAX primitives, rolled beyond."""
     zero = jnp.zeros_like(X[0])
     if k_count <= UNROLL_MAX:
-        acc = [zero, zero, zero]
+        acc = (zero,) * width
         for k in range(k_count):
-            t = term(k)
-            acc = [a + b for a, b in zip(acc, t, strict=True)]
-        return tuple(acc)
+            acc = tuple(a + b for a, b in zip(acc, term(k), strict=True))
+        return acc
 
     def body(k, acc):
-        t = term(k)
-        return tuple(a + b for a, b in zip(acc, t, strict=True))
+        return tuple(a + b for a, b in zip(acc, term(k), strict=True))
 
-    return jax.lax.fori_loop(0, k_count, body, (zero, zero, zero))
+    return jax.lax.fori_loop(0, k_count, body, (zero,) * width)
 
 
 def _unit(v):
@@ -78,7 +95,7 @@ def _frame(axis):
     """Right-handed orthonormal (e1, e2) perpendicular to unit axes (K, 3)."""
     ex = jnp.array([1.0, 0.0, 0.0], axis.dtype)
     ey = jnp.array([0.0, 1.0, 0.0], axis.dtype)
-    ref = jnp.where(jnp.abs(axis[:, :1]) < 0.9, ex, ey)
+    ref = jnp.where(jnp.abs(axis[:, :1]) < 0.9, ex[None, :], ey[None, :])
     e1 = _unit(ref - jnp.sum(ref * axis, -1, keepdims=True) * axis)
     e2 = jnp.cross(axis, e1)
     return e1, e2
@@ -101,6 +118,23 @@ def _vector_param(name, value, k: int, default=None, shared_ok=False):
         value = as_float_array(name, value)
         if shared_ok and value.shape == (3,):
             value = jnp.broadcast_to(value, (k, 3))
+    return as_param(name, value, ("K", 3))
+
+
+_EX = np.array([1.0, 0.0, 0.0])
+_EY = np.array([0.0, 1.0, 0.0])
+
+
+def _axis_param(name, value):
+    """Line directions: None (the fixed z axis), one (3,) axis shared by the group, or (K, 3)."""
+    if value is None:
+        return None
+    if not isinstance(value, Track):
+        value = as_float_array(name, value)
+        if value.ndim == 1:
+            return as_param(name, value, (3,))
+    elif value.values.ndim == 2:
+        return as_param(name, value, (3,))
     return as_param(name, value, ("K", 3))
 
 
@@ -136,7 +170,7 @@ class AbstractPrimitive(eqx.Module):
 
     def __call__(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
         """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` (s)."""
-        return jnp.stack(self.velocitycomponents(split(x), t), axis=-1)
+        return jnp.stack(self.velocity_components(split(x), t), axis=-1)
 
     @abc.abstractmethod
     def potential(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
@@ -168,12 +202,20 @@ def _check_window(name, window):
     return window
 
 
-def _max_abs(param) -> float:
-    return float(np.max(np.abs(np.asarray(param_keyframe_values(param)))))
+# Speed bounds are summed over the K primitives of a group: K coincident vortices (the peer
+# benchmark's scene) reach K times the speed of one. Per primitive: the largest strength and
+# the smallest core over the keyframes (interpolation never leaves the keyframes' range).
+def _max_abs(param) -> np.ndarray:
+    """max over keyframes of |value| per primitive, shape (K,) (vectors: their norms)."""
+    vals = np.abs(np.asarray(param_keyframe_values(param)))
+    if vals.ndim == 3:
+        vals = np.linalg.norm(vals, axis=-1)
+    return np.max(vals, axis=0)
 
 
-def _min(param) -> float:
-    return float(np.min(np.asarray(param_keyframe_values(param))))
+def _min(param) -> np.ndarray:
+    """min over keyframes per primitive, shape (K,)."""
+    return np.min(np.asarray(param_keyframe_values(param)), axis=0)
 
 
 class Uniform(AbstractPrimitive):
@@ -201,9 +243,11 @@ class Uniform(AbstractPrimitive):
         one = jnp.ones_like(X[0])
         return u[0] * one, u[1] * one, u[2] * one
 
+    @_pointwise
     def potential(self, x, t=0.0):
         return jnp.sum(jnp.asarray(x) * evaluate(self.velocity, t), axis=-1)
 
+    @_pointwise
     def stream_function(self, x, t=0.0, axis=(0.0, 0.0, 1.0)):
         """psi = (axis x U) . x: the in-plane part of U, for planes normal to ``axis``."""
         a = jnp.asarray(axis, jnp.result_type(float))
@@ -221,7 +265,7 @@ class _LineGroup(AbstractPrimitive):
     """Shared parts of primitives along lines (centre, axis, core)."""
 
     centre: Float[Array, "K 3"] | Track
-    axis: Float[Array, "K 3"] | Track
+    axis: Float[Array, "K 3"] | Float[Array, "3"] | Track | None
     core_radius: Float[Array, " K"] | Track
     profile: str = eqx.field(static=True)
     window: Window | None
@@ -231,7 +275,7 @@ class _LineGroup(AbstractPrimitive):
         self.window = _check_window(f"{cls}.window", window)
         k = _group_size(cls, centre)
         self.centre = _vector_param(f"{cls}.centre", centre, k)
-        self.axis = _vector_param(f"{cls}.axis", axis, k, default=(0.0, 0.0, 1.0), shared_ok=True)
+        self.axis = _axis_param(f"{cls}.axis", axis)
         self.core_radius = _strength_param(f"{cls}.core_radius", core_radius, k)
         if profile not in _profiles.LINE_PROFILES:
             raise ValueError(
@@ -241,8 +285,9 @@ class _LineGroup(AbstractPrimitive):
         converted = {n: _strength_param(f"{cls}.{n}", v, k) for n, v in strengths.items()}
         for n, v in converted.items():
             setattr(self, n, v)
-        sizes = {"centre": k, "axis": param_shape(self.axis)[0],
-                 "core_radius": param_shape(self.core_radius)[0]}
+        sizes = {"centre": k, "core_radius": param_shape(self.core_radius)[0]}
+        if not self.shared_axis:
+            sizes["axis"] = param_shape(self.axis)[0]
         sizes |= {n: param_shape(v)[0] for n, v in converted.items()}
         check_same_size(cls, sizes)
         self.validate(cls)
@@ -253,19 +298,77 @@ class _LineGroup(AbstractPrimitive):
 
     def validate(self, name: str) -> None:
         check_positive(f"{name}.core_radius", param_keyframe_values(self.core_radius))
-        check_nonzero_vectors(f"{name}.axis", param_keyframe_values(self.axis))
+        if self.axis is not None:
+            check_nonzero_vectors(f"{name}.axis", param_keyframe_values(self.axis))
+
+    @property
+    def shared_axis(self) -> bool:
+        """Whether one axis (shape (3,)) serves the whole group: parallel lines."""
+        return self.axis is None or len(param_shape(self.axis)) == 1
+
+    def _axis_at(self, t):
+        if self.axis is None:
+            return jnp.array([0.0, 0.0, 1.0], evaluate(self.centre, t).dtype)
+        return evaluate(self.axis, t)
 
     def _geometry(self, t):
+        """Centres (K, 3), unit axes (K, 3) and core radii (K,) at time t."""
         c = evaluate(self.centre, t)
-        a = _unit(evaluate(self.axis, t))
+        a = self._axis_at(t)
+        a = _unit(jnp.broadcast_to(a, c.shape) if a.ndim == 1 else a)
         return c, a, evaluate(self.core_radius, t)
 
-    def _perp(self, X, c, a, k):
-        """Offset from line k projected perpendicular to its axis, and its squared length."""
-        dx, dy, dz = X[0] - c[k, 0], X[1] - c[k, 1], X[2] - c[k, 2]
-        s = dx * a[k, 0] + dy * a[k, 1] + dz * a[k, 2]
-        px, py, pz = dx - s * a[k, 0], dy - s * a[k, 1], dz - s * a[k, 2]
-        return (px, py, pz), px * px + py * py + pz * pz
+    def _plane_sum(self, X, t, term) -> Components:
+        """sum_k of in-plane fields, projected back to 3D.
+
+        ``term(k, du, dw, r2, rc)`` gives line k's field (U, W) in its plane's frame
+        (e1, e2) from the in-plane offsets (du, dw) of the points. With a shared axis the
+        points are projected onto the plane once for the group and the sum is projected back
+        once: per primitive the work is then that of a 2D field.
+        """
+        c = evaluate(self.centre, t)
+        rc = evaluate(self.core_radius, t)
+        if self.axis is None:
+            # vertical lines, known at trace time: the plane is (x, y), nothing to project
+            def vertical(k):
+                du, dw = X[0] - c[k, 0], X[1] - c[k, 1]
+                return term(k, du, dw, du * du + dw * dw, rc[k], _EX, _EY)
+
+            big_u, big_w = _sum_over(self.size, vertical, X, width=2)
+            return big_u, big_w, jnp.zeros_like(big_u)
+        a = evaluate(self.axis, t)
+        if self.shared_axis:
+            e1, e2 = _frame(_unit(a[None, :]))
+            e1, e2 = e1[0], e2[0]
+            u = X[0] * e1[0] + X[1] * e1[1] + X[2] * e1[2]
+            w = X[0] * e2[0] + X[1] * e2[1] + X[2] * e2[2]
+            cu = c[:, 0] * e1[0] + c[:, 1] * e1[1] + c[:, 2] * e1[2]
+            cw = c[:, 0] * e2[0] + c[:, 1] * e2[1] + c[:, 2] * e2[2]
+
+            def planar(k):
+                du, dw = u - cu[k], w - cw[k]
+                return term(k, du, dw, du * du + dw * dw, rc[k], e1, e2)
+
+            if self.size <= UNROLL_MAX:
+                # Summed as a reduction so that XLA materialises the in-plane sums once:
+                # as plain adds it would recompute them inside each of the three outputs.
+                terms = [planar(k) for k in range(self.size)]
+                big_u = jnp.sum(jnp.stack([tk[0] for tk in terms]), axis=0)
+                big_w = jnp.sum(jnp.stack([tk[1] for tk in terms]), axis=0)
+            else:
+                big_u, big_w = _sum_over(self.size, planar, X, width=2)
+            return tuple(big_u * e1[j] + big_w * e2[j] for j in range(3))
+
+        e1, e2 = _frame(_unit(a))
+
+        def spatial(k):
+            dx, dy, dz = X[0] - c[k, 0], X[1] - c[k, 1], X[2] - c[k, 2]
+            du = dx * e1[k, 0] + dy * e1[k, 1] + dz * e1[k, 2]
+            dw = dx * e2[k, 0] + dy * e2[k, 1] + dz * e2[k, 2]
+            uu, ww = term(k, du, dw, du * du + dw * dw, rc[k], e1[k], e2[k])
+            return tuple(uu * e1[k, j] + ww * e2[k, j] for j in range(3))
+
+        return _sum_over(self.size, spatial, X)
 
     def _local(self, x, t):
         """Per-primitive perpendicular offsets p (K, ..., 3), r2 and frames, for potentials."""
@@ -307,7 +410,9 @@ class LineSource(_LineGroup):
     Arguments:
         centre: a point on each line in m, shape (K, 3) (or a Track (M, K, 3)).
         strength: a, the volume flux per unit length in m^2/s; a number or shape (K,).
-        axis: line directions, shape (K, 3) or (3,) for all; default z. Need not be unit.
+        axis: line directions. None (default): vertical lines along z, fixed (the fastest
+            case). A (3,) direction shared by the group, or (K, 3) per line (need not be unit;
+            may be Tracks): then the axis is a parameter like any other.
         core_radius: R_c in m, a number or shape (K,); default 0.05.
         profile: core profile, see :mod:`aerodiff.flow.profiles`; default ``"compact"``.
 
@@ -321,21 +426,21 @@ class LineSource(_LineGroup):
         self._init_line(centre, axis, core_radius, profile, {"strength": strength}, window)
 
     def _field(self, X, t):
-        c, a, rc = self._geometry(t)
         q = evaluate(self.strength, t) * INV_2PI
 
-        def term(k):
-            p, r2 = self._perp(X, c, a, k)
-            f = q[k] * _profiles.line_radial(r2, rc[k], self.profile)[0]
-            return f * p[0], f * p[1], f * p[2]
+        def term(k, du, dw, r2, rc, e1, e2):
+            f = q[k] * _profiles.line_radial(r2, rc, self.profile)[0]
+            return f * du, f * dw
 
-        return _sum_over(self.size, term, X)
+        return self._plane_sum(X, t, term)
 
+    @_pointwise
     def potential(self, x, t=0.0):
         _, r2, _, rc = self._local(x, t)
         g = _line_log_potential(r2, rc, self.profile)
         return jnp.sum(evaluate(self.strength, t) * INV_2PI * g, axis=-1)
 
+    @_pointwise
     def stream_function(self, x, t=0.0):
         """psi = a theta / (2 pi) (exact outside the core); branch cut along -e1."""
         p, _, a, _ = self._local(x, t)
@@ -344,7 +449,8 @@ class LineSource(_LineGroup):
 
     def speed_bound(self) -> float:
         peak = _profiles.peak_factors("line", self.profile)[0]
-        return _max_abs(self.strength) * INV_2PI / _min(self.core_radius) * peak * 1.01
+        return float(np.sum(_max_abs(self.strength) / _min(self.core_radius))) * (
+            INV_2PI * peak * 1.01)
 
 
 class LineVortex(_LineGroup):
@@ -353,7 +459,7 @@ class LineVortex(_LineGroup):
     Arguments:
         centre: a point on each line in m, shape (K, 3) (or a Track (M, K, 3)).
         strength: b, the circulation in m^2/s; a number or shape (K,).
-        axis: line directions, shape (K, 3) or (3,) for all; default z.
+        axis: None (vertical, fixed), (3,) shared or (K, 3); see :class:`LineSource`.
         core_radius: R_c in m, a number or shape (K,); default 0.05.
         profile: core profile; default ``"compact"``.
 
@@ -367,25 +473,22 @@ class LineVortex(_LineGroup):
         self._init_line(centre, axis, core_radius, profile, {"strength": strength}, window)
 
     def _field(self, X, t):
-        c, a, rc = self._geometry(t)
         q = evaluate(self.strength, t) * INV_2PI
 
-        def term(k):
-            p, r2 = self._perp(X, c, a, k)
-            f = q[k] * _profiles.line_radial(r2, rc[k], self.profile)[0]
-            ax, ay, az = a[k, 0], a[k, 1], a[k, 2]
-            # axis x p == axis x d: the axial part drops out of the cross product
-            return (f * (ay * p[2] - az * p[1]), f * (az * p[0] - ax * p[2]),
-                    f * (ax * p[1] - ay * p[0]))
+        def term(k, du, dw, r2, rc, e1, e2):
+            f = q[k] * _profiles.line_radial(r2, rc, self.profile)[0]
+            return -f * dw, f * du  # axis x (du e1 + dw e2) = du e2 - dw e1
 
-        return _sum_over(self.size, term, X)
+        return self._plane_sum(X, t, term)
 
+    @_pointwise
     def potential(self, x, t=0.0):
         """phi = b theta / (2 pi): multivalued (cut along -e1), exact outside the core only."""
         p, _, a, _ = self._local(x, t)
         e1, e2 = _frame(a)
         return jnp.sum(evaluate(self.strength, t) * INV_2PI * _angle(p, e1, e2), axis=-1)
 
+    @_pointwise
     def stream_function(self, x, t=0.0):
         """psi = -b G(r) / (2 pi), the regularised -b ln r / (2 pi): valid everywhere."""
         _, r2, _, rc = self._local(x, t)
@@ -394,7 +497,62 @@ class LineVortex(_LineGroup):
 
     def speed_bound(self) -> float:
         peak = _profiles.peak_factors("line", self.profile)[0]
-        return _max_abs(self.strength) * INV_2PI / _min(self.core_radius) * peak * 1.01
+        return float(np.sum(_max_abs(self.strength) / _min(self.core_radius))) * (
+            INV_2PI * peak * 1.01)
+
+
+class SpiralVortex(_LineGroup):
+    """Coincident line vortices and sources/sinks: the paper's cyclone in one primitive.
+
+    The sum of a :class:`LineVortex` of circulation ``strength`` (b) and a
+    :class:`LineSource` of flux ``source_strength`` (a, negative for a sink) on the same
+    lines; streamlines are logarithmic spirals. Equal to the two primitives added, at about
+    the cost of one (they share the geometry and the core profile).
+
+    Arguments:
+        centre: a point on each line in m, shape (K, 3) (or a Track (M, K, 3)).
+        strength: b, the circulation in m^2/s; a number or shape (K,).
+        source_strength: a, the volume flux per unit length in m^2/s; a number or (K,).
+        axis, core_radius, profile: as for :class:`LineVortex`.
+    """
+
+    strength: Float[Array, " K"] | Track
+    source_strength: Float[Array, " K"] | Track
+
+    def __init__(self, centre, strength, source_strength, axis=None, core_radius=0.05,
+                 profile="compact", window: Window | None = None):
+        self._init_line(centre, axis, core_radius, profile,
+                        {"strength": strength, "source_strength": source_strength}, window)
+
+    def _parts(self):
+        common = dict(centre=self.centre, axis=self.axis, core_radius=self.core_radius,
+                      profile=self.profile)
+        return (LineVortex(strength=self.strength, **common),
+                LineSource(strength=self.source_strength, **common))
+
+    def _field(self, X, t):
+        b = evaluate(self.strength, t) * INV_2PI
+        a = evaluate(self.source_strength, t) * INV_2PI
+
+        def term(k, du, dw, r2, rc, e1, e2):
+            h = _profiles.line_radial(r2, rc, self.profile)[0]
+            fa, fb = a[k] * h, b[k] * h
+            return fa * du - fb * dw, fa * dw + fb * du
+
+        return self._plane_sum(X, t, term)
+
+    def potential(self, x, t=0.0):
+        """Sum of the vortex's (multivalued, outside the core) and the source's potential."""
+        vortex, source = self._parts()
+        return vortex.potential(x, t) + source.potential(x, t)
+
+    def stream_function(self, x, t=0.0):
+        vortex, source = self._parts()
+        return vortex.stream_function(x, t) + source.stream_function(x, t)
+
+    def speed_bound(self) -> float:
+        vortex, source = self._parts()
+        return vortex.speed_bound() + source.speed_bound()
 
 
 class LineDoublet(_LineGroup):
@@ -426,7 +584,7 @@ class LineDoublet(_LineGroup):
         c = jnp.atleast_2d(jnp.asarray(centre, jnp.result_type(float)))
         u = jnp.asarray(velocity, jnp.result_type(float))
         r = jnp.broadcast_to(jnp.asarray(radius, u.dtype), c.shape[:1])
-        m = 2 * math.pi * r[:, None] ** 2 * u
+        m = 2 * math.pi * r[:, None] ** 2 * u[None, :]
         return cls(c, m, axis=axis, core_radius=core_fraction * r)
 
     def _moment(self, a, t):
@@ -434,24 +592,25 @@ class LineDoublet(_LineGroup):
         return m - jnp.sum(m * a, -1, keepdims=True) * a
 
     def _field(self, X, t):
-        c, a, rc = self._geometry(t)
-        m = self._moment(a, t) * INV_2PI
+        m = evaluate(self.moment, t) * INV_2PI
 
-        def term(k):
-            p, r2 = self._perp(X, c, a, k)
-            h, dh = _profiles.line_radial(r2, rc[k], self.profile)
-            mp = m[k, 0] * p[0] + m[k, 1] * p[1] + m[k, 2] * p[2]
-            f = 2.0 * dh * mp
-            return h * m[k, 0] + f * p[0], h * m[k, 1] + f * p[1], h * m[k, 2] + f * p[2]
+        def term(k, du, dw, r2, rc, e1, e2):
+            h, dh = _profiles.line_radial(r2, rc, self.profile)
+            m1 = m[k, 0] * e1[0] + m[k, 1] * e1[1] + m[k, 2] * e1[2]  # in-plane moment
+            m2 = m[k, 0] * e2[0] + m[k, 1] * e2[1] + m[k, 2] * e2[2]
+            f = 2.0 * dh * (m1 * du + m2 * dw)
+            return h * m1 + f * du, h * m2 + f * dw
 
-        return _sum_over(self.size, term, X)
+        return self._plane_sum(X, t, term)
 
+    @_pointwise
     def potential(self, x, t=0.0):
         p, r2, a, rc = self._local(x, t)
         h = _profiles.line_radial(r2, rc, self.profile)[0]
         m = self._moment(a, t)
         return jnp.sum(jnp.sum(p * m, -1) * h * INV_2PI, axis=-1)
 
+    @_pointwise
     def stream_function(self, x, t=0.0):
         """psi = -((m x p) . axis) / (2 pi r^2): exact outside the core."""
         p, r2, a, rc = self._local(x, t)
@@ -461,9 +620,8 @@ class LineDoublet(_LineGroup):
 
     def speed_bound(self) -> float:
         peak = _profiles.peak_factors("line", self.profile)[1]
-        vals = np.asarray(param_keyframe_values(self.moment))
-        return float(np.max(np.linalg.norm(vals, axis=-1))) * INV_2PI / _min(
-            self.core_radius) ** 2 * peak * 1.01
+        return float(np.sum(_max_abs(self.moment) / _min(self.core_radius) ** 2)) * (
+            INV_2PI * peak * 1.01)
 
 
 class _PointGroup(AbstractPrimitive):
@@ -531,6 +689,7 @@ class PointSource(_PointGroup):
 
         return _sum_over(self.size, term, X)
 
+    @_pointwise
     def potential(self, x, t=0.0):
         c = evaluate(self.centre, t)
         rc = evaluate(self.core_radius, t)
@@ -541,7 +700,8 @@ class PointSource(_PointGroup):
 
     def speed_bound(self) -> float:
         peak = _profiles.peak_factors("point", self.profile)[0]
-        return _max_abs(self.strength) * INV_4PI / _min(self.core_radius) ** 2 * peak * 1.01
+        return float(np.sum(_max_abs(self.strength) / _min(self.core_radius) ** 2)) * (
+            INV_4PI * peak * 1.01)
 
 
 def _point_inverse_r(r2, rc, profile):
@@ -585,7 +745,7 @@ class PointDoublet(_PointGroup):
         c = jnp.atleast_2d(jnp.asarray(centre, jnp.result_type(float)))
         u = jnp.asarray(velocity, jnp.result_type(float))
         r = jnp.broadcast_to(jnp.asarray(radius, u.dtype), c.shape[:1])
-        return cls(c, 2 * math.pi * r[:, None] ** 3 * u, core_radius=core_fraction * r)
+        return cls(c, 2 * math.pi * r[:, None] ** 3 * u[None, :], core_radius=core_fraction * r)
 
     def _field(self, X, t):
         c = evaluate(self.centre, t)
@@ -600,6 +760,7 @@ class PointDoublet(_PointGroup):
 
         return _sum_over(self.size, term, X)
 
+    @_pointwise
     def potential(self, x, t=0.0):
         c = evaluate(self.centre, t)
         rc = evaluate(self.core_radius, t)
@@ -609,9 +770,8 @@ class PointDoublet(_PointGroup):
 
     def speed_bound(self) -> float:
         peak = _profiles.peak_factors("point", self.profile)[1]
-        vals = np.asarray(param_keyframe_values(self.moment))
-        return float(np.max(np.linalg.norm(vals, axis=-1))) * INV_4PI / _min(
-            self.core_radius) ** 3 * peak * 1.01
+        return float(np.sum(_max_abs(self.moment) / _min(self.core_radius) ** 3)) * (
+            INV_4PI * peak * 1.01)
 
 
 __all__ = [
@@ -621,6 +781,7 @@ __all__ = [
     "LineVortex",
     "PointDoublet",
     "PointSource",
+    "SpiralVortex",
     "Uniform",
     "is_concrete",
 ]

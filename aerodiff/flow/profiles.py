@@ -61,12 +61,15 @@ def line_radial(r2, core, profile: str):
         return h, dh
     if profile == "lamb_oseen":
         s = r2 / c2
-        small = s < 1e-2
+        # series below the point where its truncation error (~s^4) meets the closed form's
+        # cancellation error (~eps / s) in this dtype
+        small = s < (0.1 if jnp.result_type(s) == jnp.float32 else 1e-3)
         ss = jnp.where(small, 1.0, s)
         e = jnp.exp(-ss)
         phi1 = jnp.where(small, 1.0 - s / 2 + s * s / 6 - s**3 / 24, -jnp.expm1(-ss) / ss)
+        # e (1 + s) - 1 written as expm1(-s) + s e: no cancellation against the 1
         dphi1 = jnp.where(
-            small, -0.5 + s / 3 - s * s / 8 + s**3 / 30, (e * (1.0 + ss) - 1.0) / (ss * ss)
+            small, -0.5 + s / 3 - s * s / 8 + s**3 / 30, (jnp.expm1(-ss) + ss * e) / (ss * ss)
         )
         return phi1 / c2, dphi1 / (c2 * c2)
     raise ValueError(f"unknown line core profile {profile!r}; choose one of {LINE_PROFILES}")
@@ -110,9 +113,8 @@ def _peaks(radial, profile):
     """max_r of r h (monopole) and of h + 2 r2 |dh| (dipole), in units of the core radius."""
     rho = np.linspace(1e-4, 20.0, 200_001)
     h, dh = (np.asarray(a, dtype=np.float64) for a in radial(rho**2, 1.0, profile))
-    return float(np.max(rho * h if radial is line_radial else rho**2 * h)), float(
-        np.max(np.abs(h) + 2 * rho**2 * np.abs(dh))
-    )
+    # |v| of a monopole is |a| h r / (2 pi) (lines) or / (4 pi) (points): rho h in core units
+    return float(np.max(rho * h)), float(np.max(np.abs(h) + 2 * rho**2 * np.abs(dh)))
 
 
 _PEAK_CACHE: dict[tuple[str, str], tuple[float, float]] = {}
