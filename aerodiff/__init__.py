@@ -2,42 +2,34 @@
 
 import importlib.metadata
 
-from .body import (
-    AbstractBody as AbstractBody,
-    Ground as Ground,
-    Leaves as Leaves,
-    Particles as Particles,
-    leaf_template as leaf_template,
-)
-from .flow import (
-    AbstractPrimitive as AbstractPrimitive,
-    Flow as Flow,
-    LineDoublet as LineDoublet,
-    LineSource as LineSource,
-    LineVortex as LineVortex,
-    PointDoublet as PointDoublet,
-    PointSource as PointSource,
-    SpiralVortex as SpiralVortex,
-    Track as Track,
-    Uniform as Uniform,
-    Window as Window,
-)
-from .geometry import (
-    AbstractRegion as AbstractRegion,
-    Box as Box,
-    Cylinder as Cylinder,
-    Disk as Disk,
-    Point as Point,
-    Sphere as Sphere,
-)
+from .body import AbstractBody as AbstractBody
+from .body import Ground as Ground
+from .body import Leaves as Leaves
+from .body import Particles as Particles
+from .body import leaf_template as leaf_template
+from .flow import AbstractPrimitive as AbstractPrimitive
+from .flow import Flow as Flow
+from .flow import LineDoublet as LineDoublet
+from .flow import LineSource as LineSource
+from .flow import LineVortex as LineVortex
+from .flow import PointDoublet as PointDoublet
+from .flow import PointSource as PointSource
+from .flow import SpiralVortex as SpiralVortex
+from .flow import Track as Track
+from .flow import Uniform as Uniform
+from .flow import Window as Window
+from .geometry import AbstractRegion as AbstractRegion
+from .geometry import Box as Box
+from .geometry import Cylinder as Cylinder
+from .geometry import Disk as Disk
+from .geometry import Point as Point
+from .geometry import Sphere as Sphere
 from .scene import Scene as Scene
-from .sim import (
-    RESULTS as RESULTS,
-    BodyTrajectory as BodyTrajectory,
-    SimulationError as SimulationError,
-    Trajectory as Trajectory,
-    simulate as simulate,
-)
+from .sim import RESULTS as RESULTS
+from .sim import BodyTrajectory as BodyTrajectory
+from .sim import SimulationError as SimulationError
+from .sim import Trajectory as Trajectory
+from .sim import simulate as simulate
 
 try:
     __version__ = importlib.metadata.version("aerodiff")

@@ -38,10 +38,10 @@ def main(argv: list[str] | None = None) -> int:
             )
     except SystemExit as e:  # argparse's errors and --help: give the status back to the caller
         return e.code if isinstance(e.code, int) else int(e.code is not None)
-    if args.command == "demo":
-        return _list_scenes() if args.list else demo(args.name, out=args.out, small=args.small,
-                                                     seed=args.seed)
-    raise AssertionError(args.command)  # argparse refuses any other command
+    # one command so far; issue 3 adds `aerodiff solve scene.toml`
+    if args.list:
+        return _list_scenes()
+    return demo(args.name, out=args.out, small=args.small, seed=args.seed)
 
 
 def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
@@ -222,9 +222,7 @@ def _describe(value):
     if isinstance(value, eqx.Module):
         out = {"type": type(value).__name__}
         for f in dataclasses.fields(value):
-            v = getattr(value, f.name, None)
-            if v is not None:
-                out[f.name] = _describe(v)
+            out[f.name] = _describe(getattr(value, f.name, None))  # None stays null (axis: z)
         return out
     if isinstance(value, jax.Array | np.ndarray | float | int):
         a = np.asarray(value)
@@ -241,12 +239,16 @@ def _describe(value):
 
 def _json(data) -> str:
     """Indented JSON with short lists of numbers (vectors, small matrices) on one line."""
+    def one_line(match: re.Match) -> str:
+        words = match.group(0).split()
+        if len(words) > 40:  # long lists stay one number per line
+            return match.group(0)
+        return " ".join(words).replace("[ ", "[").replace(" ]", "]")
+
     text = json.dumps(data, indent=2)
-    inner = r"[^\[\]{}\"]*"
-    for pattern in (rf"\[{inner}\]", rf"\[(?:{inner}|\[{inner}\])*\]"):
-        text = re.sub(pattern, lambda m: " ".join(m.group(0).split()).replace("[ ", "[")
-                      .replace(" ]", "]") if len(m.group(0).split()) < 40 else m.group(0), text)
-    return text
+    flat = r"[^\[\]{}\"]*"  # list content without brackets, braces or strings
+    text = re.sub(rf"\[{flat}\]", one_line, text)  # innermost lists: vectors
+    return re.sub(rf"\[(?:{flat}|\[{flat}\])*\]", one_line, text)  # lists of vectors
 
 
 def _num(x):

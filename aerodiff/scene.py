@@ -56,4 +56,5 @@ class Scene(eqx.Module):
         try:
             return self.bodies[name]
         except KeyError:
-            raise KeyError(f"no body group {name!r}; the groups are {sorted(self.bodies)}") from None
+            groups = sorted(self.bodies)
+            raise KeyError(f"no body group {name!r}; the groups are {groups}") from None

@@ -81,7 +81,8 @@ class Trajectory(eqx.Module):
         try:
             return self.bodies[name]
         except KeyError:
-            raise KeyError(f"no body group {name!r}; the groups are {sorted(self.bodies)}") from None
+            groups = sorted(self.bodies)
+            raise KeyError(f"no body group {name!r}; the groups are {groups}") from None
 
     @property
     def message(self) -> str:
@@ -243,7 +244,9 @@ def simulate(
         raise TypeError(f"simulate: scene must be an aerodiff.Scene, got {type(scene).__name__}")
     for name, value in (("t1", t1), ("dt", dt)):
         if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-            raise ValueError(f"simulate: {name} must be a positive number of seconds, got {value!r}")
+            raise ValueError(
+                f"simulate: {name} must be a positive number of seconds, got {value!r}"
+            )
     for name, value in (("save_every", save_every), ("substeps", substeps)):
         if not isinstance(value, int) or value < 1:
             raise ValueError(f"simulate: {name} must be a positive integer, got {value!r}")
@@ -277,6 +280,9 @@ def simulate(
                 f"(or dt <= {h_max * substeps:.3g}), soften springs or ground, weaken the "
                 "flow near the bodies, or pass check_stability=False."
             )
+    # A leaf made from a Python number is weak-typed; the same value given later as an array
+    # is not, and would compile again: make every leaf strong.
+    scene = jax.tree.map(lambda a: jnp.asarray(a, a.dtype) if eqx.is_array(a) else a, scene)
     traj = _run(scene, h, save_every * substeps, n_steps // save_every, checkpoint)
     if not throw:
         return traj

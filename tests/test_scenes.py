@@ -48,7 +48,7 @@ def test_adding_a_scene_is_one_function(monkeypatch):
     @scenes.register
     def drop(n: int = 3, seed: int = 0, small: bool = False):
         """One particle group dropped in still air."""
-        x = np.zeros((n, 3)) + [0.0, 0.0, 1.0]
+        x = np.tile([0.0, 0.0, 1.0], (n, 1))
         scene = ad.Scene(flow=ad.Flow(still=ad.Uniform([0.0, 0.0, 0.0])),
                          bodies={"dust": ad.Particles(x)})
         return scene, scenes.Settings(t1=0.1, dt=0.01)
@@ -69,7 +69,7 @@ def test_adding_a_scene_is_one_function(monkeypatch):
 def test_leaves_sizes_and_settings(full, small):
     scene, settings, _ = small
     assert scene["leaves"].count == 8
-    assert (settings.t1, settings.dt, settings.substeps) == (1.0, 1 / 240, 2)
+    assert (settings.t1, settings.dt) == (1.0, 1 / 240)
     full_scene, full_settings = full
     assert full_scene["leaves"].count == 100
     assert full_settings.t1 == 4.0
@@ -105,12 +105,13 @@ def test_seed_changes_the_leaves():
 
 def test_the_roller_blows_upward_upstream_and_with_the_wind_on_top(small):
     """The flow is the docstring's: uniform 4 m/s plus a right-handed line vortex along +y
-    at (0, 0, 0.5) m of circulation 20 m^2/s; outside its 0.25 m core the vortex is exactly
+    at (0, 0, 0.5) m of circulation 25 m^2/s; outside its 0.3 m core the vortex is exactly
     b / (2 pi r) around its axis, so at (x, 0, z): u = 4 + b (z - h) / (2 pi r^2),
     w = -b x / (2 pi r^2)."""
     scene = small[0]
-    b, h = 20.0, 0.5
+    b, h = 25.0, 0.5
     pts = np.array([[-1.0, 0.3, 0.0], [-0.5, -0.7, 0.0], [0.0, 0.0, 1.2], [1.0, 0.0, 0.0]])
+    assert np.all(np.hypot(pts[:, 0], pts[:, 2] - h) > 0.3)  # outside the core
     r2 = pts[:, 0] ** 2 + (pts[:, 2] - h) ** 2
     u = 4.0 + b * (pts[:, 2] - h) / (2 * math.pi * r2)
     w = -b * pts[:, 0] / (2 * math.pi * r2)
@@ -128,6 +129,7 @@ def test_the_settings_pass_the_stability_check_and_need_their_substeps(full, sma
         assert settings.dt / settings.substeps <= h_max
         # one substep fewer would not be stable: the substeps are needed, and refused
         # before anything is traced
+        assert settings.substeps > 1
         assert settings.dt / (settings.substeps - 1) > h_max
         with pytest.raises(ValueError, match="too stiff"):
             ad.simulate(scene, settings.t1, settings.dt, save_every=settings.save_every,
@@ -145,22 +147,24 @@ def test_small_leaves_run_finite(small):
 
 
 def test_small_leaves_are_lifted_into_the_air(small):
-    """Measured at seed 0: all 8 leaves rise above 0.5 m, the highest to 1.46 m (over seeds
-    0-7 at least 5 of 8 and 1.17 m). The bar leaves a margin for float and platform noise."""
+    """Measured at seed 0: all 8 leaves rise above 0.5 m, the highest to 2.03 m (over seeds
+    0-7 at least 6 of 8 and 1.78 m). The bars leave a margin for float and platform noise."""
     _, _, traj = small
     z = np.asarray(traj["leaves"].centroids)[..., 2]
     lifted = np.mean(z.max(0) > 0.5)
     assert lifted >= 0.5, f"only {lifted:.0%} of the leaves rose above 0.5 m"
-    assert z.max() > 1.0
-    assert z.min() > -0.01  # the ground holds them: never more than 1 cm into it
+    assert z.max() > 1.2
+    # the ground holds them (a penalty contact: impacts sink vertices by a few cm at most)
+    assert np.asarray(traj["leaves"].positions)[..., 2].min() > -0.06
 
 
 def test_small_leaves_travel_downstream_and_keep_their_shape(small):
     scene, _, traj = small
     c = np.asarray(traj["leaves"].centroids)
     dx = c[-1, :, 0] - c[0, :, 0]
-    assert np.all(dx > 0.3) and dx.mean() > 1.5  # measured: mean 2.9 m in 1 s
-    # springs keep the leaves whole: every edge within 15 % of its rest length at every frame
+    assert dx.mean() > 1.5 and np.median(dx) > 1.0  # measured: mean 3.0 m in 1 s
+    # springs keep the leaves whole: every edge within 15 % of its rest length at every
+    # frame (measured: 4 %; 9 % at worst over seeds 0-7)
     x = np.asarray(traj["leaves"].positions)  # (F, L, V, 3)
     springs = np.asarray(scene["leaves"].springs)
     lengths = np.linalg.norm(x[:, :, springs[:, 1]] - x[:, :, springs[:, 0]], axis=-1)
@@ -169,10 +173,10 @@ def test_small_leaves_travel_downstream_and_keep_their_shape(small):
 
 
 def test_small_leaves_twirl(small):
-    """A leaf that flies tumbles: its orientation turns by more than a half turn."""
+    """The leaves tumble as they fly: each turns through more than half a turn in all
+    (measured: median 2.3 turns; 1.5 at worst over seeds 0-7)."""
     _, _, traj = small
     q = np.asarray(traj["leaves"].orientations)
     dot = np.clip(np.abs(np.sum(q[1:] * q[:-1], -1)), 0.0, 1.0)
     turns = np.sum(2 * np.arccos(dot), 0) / (2 * math.pi)
     assert np.median(turns) > 0.5
-

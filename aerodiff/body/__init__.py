@@ -1,6 +1,8 @@
 """The object boundary regime: bodies that feel the flow."""
 
-from .base import AbstractBody as AbstractBody, StabilityRates as StabilityRates
+from .base import AbstractBody as AbstractBody
+from .base import StabilityRates as StabilityRates
 from .contact import Ground as Ground
-from .leaves import Leaves as Leaves, leaf_template as leaf_template
+from .leaves import Leaves as Leaves
+from .leaves import leaf_template as leaf_template
 from .particles import Particles as Particles

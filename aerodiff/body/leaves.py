@@ -134,6 +134,40 @@ def matrix_to_quaternion(r):
     return jnp.where(q[..., :1] < 0, -q, q)
 
 
+@eqx.filter_jit
+def _random_leaf_arrays(key, region, n: int, flat: bool, ranges, mass_jitter, stiffness,
+                        stiffness_jitter):
+    """Vertex positions (n, 7, 3), vertex masses (n, 7) and stiffness (n, S) of
+    :meth:`Leaves.random`; compiled once (eagerly, its many small ops took seconds)."""
+    keys = jax.random.split(key, 8)
+    u = lambda k, lo_hi, shape=(n,): jax.random.uniform(  # noqa: E731
+        k, shape, minval=lo_hi[0], maxval=lo_hi[1])
+    lengths, aspects = u(keys[0], ranges[0]), u(keys[1], ranges[1])
+    masses, domes = u(keys[2], ranges[2]), u(keys[3], ranges[3])
+    base_np, tris = leaf_template(1.0, 1.0, 0.0)
+    base = jnp.asarray(base_np)
+    verts = base[None] * jnp.stack([lengths, lengths * aspects, lengths], -1)[:, None]
+    verts = verts.at[:, 0, 2].set(domes * lengths)
+    # vertex shares of the area, jittered, normalised to each leaf's total mass
+    shares = np.zeros(base.shape[0])
+    for tri in tris:
+        # a third of each triangle's area; scaling x and y scales every area alike
+        a, b, c = base_np[list(tri)]
+        shares[list(tri)] += np.linalg.norm(np.cross(b - a, c - a)) / 6.0
+    jitter = 1.0 + mass_jitter * jax.random.uniform(
+        keys[4], (n, base.shape[0]), minval=-1.0, maxval=1.0)
+    w = jnp.asarray(shares)[None] * jitter
+    vmass = masses[:, None] * w / jnp.sum(w, -1, keepdims=True)
+    com = jnp.sum(vmass[..., None] * verts, 1) / jnp.sum(vmass, -1)[:, None]
+    rot = _random_rotations(keys[5], n, flat)
+    world = jnp.einsum("lij,lvj->lvi", rot, verts - com[:, None]) + region.sample(
+        keys[6], n)[:, None]
+    n_springs = len(default_springs(tris))
+    k = stiffness * (1.0 + stiffness_jitter * jax.random.uniform(
+        keys[7], (n, n_springs), minval=-1.0, maxval=1.0))
+    return world, vmass, k
+
+
 class Leaves(AbstractBody):
     """L mass-spring leaves of one shared triangle topology.
 
@@ -147,7 +181,9 @@ class Leaves(AbstractBody):
         stiffness: spring stiffness in N/m, a number or (L, S); default 1.
         damping: spring damping in N s/m, a number or (L, S); default 1e-3.
         normal_drag: alpha_n of eq 9 in kg/m^3, a number or (L,); default 1.5, near the air
-            density (eq 7's rho): the default leaves then fall flat at 1.4-2.6 m/s.
+            density (eq 7's rho). Held flat, the default leaves would fall at 1.4-2.6 m/s;
+            free, they tilt, glide and tumble (nothing in eq 9 holds them flat) and fall up
+            to about 2x faster.
         tangential_drag: alpha_t of eq 9 in kg/(m^2 s), a number or (L,).
         normal_force: ``"paper"`` (F_n = alpha_n A |v_rel| v_n, eq 9) or ``"plate"``
             (alpha_n A |v_n| v_n).
@@ -202,7 +238,8 @@ class Leaves(AbstractBody):
         self.normal_drag = _per_leaf("Leaves.normal_drag", normal_drag, (n_leaves,))
         self.tangential_drag = _per_leaf("Leaves.tangential_drag", tangential_drag, (n_leaves,))
         if normal_force not in ("paper", "plate"):
-            raise ValueError(f"Leaves.normal_force must be 'paper' or 'plate', got {normal_force!r}")
+            raise ValueError(
+                f"Leaves.normal_force must be 'paper' or 'plate', got {normal_force!r}")
         self.normal_force = normal_force
         self.axis_vertices = (int(axis_vertices[0]), int(axis_vertices[1]))
         check_positive("Leaves.masses", self.masses)
@@ -232,35 +269,14 @@ class Leaves(AbstractBody):
         """
         if not isinstance(n, int) or n < 1:
             raise ValueError(f"Leaves.random: n must be a positive integer, got {n!r}")
-        keys = jax.random.split(key, 8)
-        u = lambda k, lo_hi, shape=(n,): jax.random.uniform(  # noqa: E731
-            k, shape, minval=lo_hi[0], maxval=lo_hi[1])
         for name, rng in (("length", length), ("aspect", aspect), ("mass", mass), ("dome", dome)):
             if len(rng) != 2 or not rng[0] <= rng[1]:
                 raise ValueError(f"Leaves.random: {name} must be a (low, high) pair, got {rng!r}")
-        lengths, aspects = u(keys[0], length), u(keys[1], aspect)
-        masses, domes = u(keys[2], mass), u(keys[3], dome)
-        base_np, tris = leaf_template(1.0, 1.0, 0.0)
-        base = jnp.asarray(base_np)
-        verts = base[None] * jnp.stack([lengths, lengths * aspects, lengths], -1)[:, None]
-        verts = verts.at[:, 0, 2].set(domes * lengths)
-        # vertex shares of the area, jittered, normalised to each leaf's total mass
-        shares = np.zeros(base.shape[0])
-        for tri in tris:
-            # a third of each triangle's area; scaling x and y scales every area alike
-            a, b, c = base_np[list(tri)]
-            shares[list(tri)] += np.linalg.norm(np.cross(b - a, c - a)) / 6.0
-        jitter = 1.0 + mass_jitter * jax.random.uniform(
-            keys[4], (n, base.shape[0]), minval=-1.0, maxval=1.0)
-        w = jnp.asarray(shares)[None] * jitter
-        vmass = masses[:, None] * w / jnp.sum(w, -1, keepdims=True)
-        com = jnp.sum(vmass[..., None] * verts, 1) / jnp.sum(vmass, -1)[:, None]
-        rot = _random_rotations(keys[5], n, flat)
-        world = jnp.einsum("lij,lvj->lvi", rot, verts - com[:, None]) + region.sample(
-            keys[6], n)[:, None]
-        n_springs = len(default_springs(tris))
-        k = stiffness * (1.0 + stiffness_jitter * jax.random.uniform(
-            keys[7], (n, n_springs), minval=-1.0, maxval=1.0))
+        ranges = jnp.asarray([length, aspect, mass, dome], jnp.result_type(float))
+        world, vmass, k = _random_leaf_arrays(
+            key, region, n, bool(flat), ranges, jnp.asarray(mass_jitter, ranges.dtype),
+            jnp.asarray(stiffness, ranges.dtype), jnp.asarray(stiffness_jitter, ranges.dtype))
+        _, tris = leaf_template(1.0, 1.0, 0.0)
         return cls(world, tris, vmass, stiffness=k, **kwargs)
 
     @property

@@ -1,15 +1,13 @@
 """The linear flow regime: analytic primitives, their sum, tracks and windows."""
 
 from .field import Flow as Flow
-from .primitives import (
-    AbstractPrimitive as AbstractPrimitive,
-    LineDoublet as LineDoublet,
-    LineSource as LineSource,
-    LineVortex as LineVortex,
-    PointDoublet as PointDoublet,
-    PointSource as PointSource,
-    SpiralVortex as SpiralVortex,
-    Uniform as Uniform,
-)
+from .primitives import AbstractPrimitive as AbstractPrimitive
+from .primitives import LineDoublet as LineDoublet
+from .primitives import LineSource as LineSource
+from .primitives import LineVortex as LineVortex
+from .primitives import PointDoublet as PointDoublet
+from .primitives import PointSource as PointSource
+from .primitives import SpiralVortex as SpiralVortex
+from .primitives import Uniform as Uniform
 from .tracks import Track as Track
 from .window import Window as Window

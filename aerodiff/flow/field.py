@@ -8,7 +8,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .primitives import AbstractPrimitive, Components, split
+from .primitives import AbstractPrimitive, Components, Uniform, split
 
 
 class Flow(eqx.Module):
@@ -86,9 +86,16 @@ class Flow(eqx.Module):
         Valid where all line primitives share one axis and the uniform flow lies in the
         plane normal to it: then v = grad(psi) x axis in that plane.
         """
+        # the plane is the one normal to the line primitives' axis (z without any): the
+        # uniform flow's stream function must use that axis too
+        lines = [g for g in self.groups.values() if hasattr(g, "axis")]
+        axis = lines[0]._geometry(t)[1][0] if lines else jnp.array([0.0, 0.0, 1.0])
         total = jnp.zeros(jnp.shape(x)[:-1])
         for group in self.groups.values():
-            total = total + group.stream_function(x, t)
+            if isinstance(group, Uniform):
+                total = total + group.stream_function(x, t, axis=axis)
+            else:
+                total = total + group.stream_function(x, t)
         return total
 
     def speed_bound(self) -> float:

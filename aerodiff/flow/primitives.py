@@ -34,8 +34,8 @@ from .._checks import (
     is_concrete,
 )
 from . import profiles as _profiles
-from .window import Window
 from .tracks import Track, as_param, evaluate, param_keyframe_values, param_shape
+from .window import Window
 
 Components = tuple[Array, Array, Array]
 INV_2PI = 1.0 / (2.0 * math.pi)
@@ -613,7 +613,7 @@ class LineDoublet(_LineGroup):
     @_pointwise
     def stream_function(self, x, t=0.0):
         """psi = -((m x p) . axis) / (2 pi r^2): exact outside the core."""
-        p, r2, a, rc = self._local(x, t)
+        p, r2, a, _ = self._local(x, t)
         h = jnp.where(r2 > 0, 1.0 / jnp.where(r2 > 0, r2, 1.0), 0.0)
         m = self._moment(a, t)
         return -jnp.sum(jnp.sum(jnp.cross(m, p) * a, -1) * h * INV_2PI, axis=-1)

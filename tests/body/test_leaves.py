@@ -1,5 +1,6 @@
 """Leaves (eqs 7-10): triangle forces, springs, free fall, orientations, seeded variations."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -164,7 +165,7 @@ def test_free_leaf_conserves_linear_and_angular_momentum(spinning):
 # --- a flat leaf falling in still air onto the ground --------------------------------------------
 @pytest.fixture(scope="module")
 def falling():
-    verts, tris = ad.leaf_template(dome=0.0)
+    verts, _ = ad.leaf_template(dome=0.0)
     # uniform areal density: each vertex carries as much mass as area, so every vertex feels the
     # same acceleration and the leaf stays exactly flat (equal vertex masses would overload the
     # rim and, on these soft springs, fold the leaf)
@@ -203,14 +204,14 @@ def test_flat_leaf_falls_at_flat_plate_speed_then_rests(falling):
 
 # --- orientations -------------------------------------------------------------------------------
 def test_orientations_return_the_rotation():
-    verts, tris = ad.leaf_template()
+    verts, _ = ad.leaf_template()
     verts = np.asarray(verts)
     rots = [_rotation([0.0, 0.0, 1.0], 0.0), _rotation([1.0, 0.0, 0.0], np.pi),
             _rotation([0.3, -1.0, 0.2], 2.0), _rotation([1.0, 1.0, 1.0], -0.7),
             _rotation([0.0, 1.0, 0.0], np.pi / 2)]
     pos = np.stack([verts @ r.T + [i, 0.5, 1.0] for i, (r, _) in enumerate(rots)])
     leaves = _template_leaves(pos)
-    q = np.asarray(leaves.orientations(jnp.asarray(leaves.positions)), np.float64)
+    q = np.asarray(eqx.filter_jit(leaves.orientations)(leaves.positions), np.float64)
     expected = np.stack([qe for _, qe in rots])
     np.testing.assert_allclose(np.abs(np.sum(q * expected, -1)), 1.0, atol=1e-6)
     assert np.all(q[:, 0] >= 0)
@@ -268,8 +269,8 @@ def _centroids(leaves):
 
 def test_flat_random_leaves_lie_face_up():
     leaves = _random(5, flat=True)
-    q = np.asarray(leaves.orientations(jnp.asarray(leaves.positions)))
-    rot = np.asarray(quaternion_to_matrix(jnp.asarray(q)))
+    q = eqx.filter_jit(leaves.orientations)(leaves.positions)
+    rot = np.asarray(jax.jit(quaternion_to_matrix)(q))
     np.testing.assert_allclose(rot[:, :, 2], np.broadcast_to([0.0, 0.0, 1.0], (8, 3)), atol=1e-5)
 
 

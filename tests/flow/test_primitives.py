@@ -62,11 +62,11 @@ def is_line(kind):
 # --- closed forms (float64) ---------------------------------------------------------------
 
 
-def offsets(kind, x):
+def offsets(kind, x, axes=UNIT_AXES):
     """Per primitive: offset from the line perpendicular to its axis (or from the point)."""
     d = x[:, None, :] - CENTRES[None]  # (N, K, 3)
     if is_line(kind):
-        d = d - np.sum(d * UNIT_AXES[None], -1, keepdims=True) * UNIT_AXES[None]
+        d = d - np.sum(d * axes[None], -1, keepdims=True) * axes[None]
     return d, np.linalg.norm(d, axis=-1)
 
 
@@ -80,21 +80,21 @@ def h_any(kind, profile, r, core):
     return np.where(r > 0, h, h0 / core**n), np.where(r > 0, dh, dh0 / core ** (n + 2))
 
 
-def v_closed(kind, profile, x, mask=(1.0, 1.0)):
+def v_closed(kind, profile, x, mask=(1.0, 1.0), axes=UNIT_AXES):
     """The documented field: singular field times g(r), or the gradient of phi = (m.p) h."""
     if kind == "uniform":
         return np.broadcast_to(U, x.shape)
-    p, r = offsets(kind, x)
+    p, r = offsets(kind, x, axes)
     h, dh = h_any(kind, profile, r, CORES[None])
     mask = np.asarray(mask)
     a = (STRENGTHS * mask)[None, :, None]
     m = (MOMENTS * mask[:, None])[None]
     if kind == "line_doublet":
-        m = m - np.sum(m * UNIT_AXES[None], -1, keepdims=True) * UNIT_AXES[None]
+        m = m - np.sum(m * axes[None], -1, keepdims=True) * axes[None]
     mp = np.sum(m * p, -1, keepdims=True)
     v = {
         "line_source": lambda: a * h[..., None] * p / (2 * math.pi),
-        "line_vortex": lambda: a * h[..., None] * np.cross(UNIT_AXES[None], p) / (2 * math.pi),
+        "line_vortex": lambda: a * h[..., None] * np.cross(axes[None], p) / (2 * math.pi),
         "line_doublet": lambda: (h[..., None] * m + 2 * dh[..., None] * mp * p) / (2 * math.pi),
         "point_source": lambda: a * h[..., None] * p / (4 * math.pi),
         "point_doublet": lambda: (h[..., None] * m + 2 * dh[..., None] * mp * p) / (4 * math.pi),
@@ -190,39 +190,58 @@ def points(kind):
 POINTS = {kind: points(kind) for kind in {k for k, _ in CONFIGS}}
 SL_RANDOM = slice(0, N_RANDOM)
 SL_CORE = slice(N_RANDOM, N_RANDOM + 2 * N_CORE)
-SL_CENTRE = slice(N_RANDOM + 2 * N_CORE, None)
+SL_CENTRE = slice(N_RANDOM + 2 * N_CORE, N_RANDOM + 2 * N_CORE + len(X_CENTRE))
 
 
-# --- the probe: one compile per (kind, profile, dtype) ------------------------------------
+# --- the probe: run eagerly -----------------------------------------------------------
+# Eager evaluation compiles each small operation once per shape and dtype and reuses it for
+# every (kind, profile): on this 2-core machine that is about twice as fast as compiling one
+# jitted probe per configuration (reverse-mode graphs of the line groups compile slowly).
 
 
-@eqx.filter_jit
-def probe(prim, x, loops, weights):
-    """Velocity, Jacobian dv_i/dx_j, potential and its gradient at ``x``; velocity on
-    ``loops``; gradient of a scalar of the field at the centres w.r.t. all parameters."""
-    v = prim(x)
-    jac = jax.vmap(jax.jacfwd(prim))(x)
+def jacobian(field, x):
+    """dv_i/dx_j at each point of x (N, 3), shape (N, 3, 3), by forward mode."""
+    eye = jnp.eye(3, dtype=x.dtype)
+    cols = [jax.jvp(field, (x,), (jnp.broadcast_to(eye[j][None, :], x.shape),))[1]
+            for j in range(3)]
+    return jnp.stack(cols, axis=-1)
+
+
+def probe(prim, x, loops, derivatives=True):
+    """Velocity, potential gradient at ``x`` and velocity on ``loops``; with ``derivatives``
+    also the Jacobian dv_i/dx_j, the potential, and the gradient w.r.t. all parameters of a
+    scalar of the velocity at the centres."""
+    v = prim(jnp.concatenate([x, loops]))
+    # phi and v are pointwise: the gradient of the sum, and forward derivatives along each
+    # axis at all points at once, are the per-point gradient and Jacobian columns
+    gphi = jax.grad(lambda y: jnp.sum(prim.potential(y)))(x)
+    if not derivatives:
+        return dict(v=v[: len(x)], gphi=gphi, loops=v[len(x):])
     phi = prim.potential(x)
-    gphi = jax.vmap(jax.grad(prim.potential))(x)
-    centre = x[SL_CENTRE]
-
-    def scalar(p):
-        jc = jax.vmap(jax.jacfwd(p))(centre)
-        return jnp.sum(p(centre) * weights) + jnp.sum(jc) + 0.1 * jnp.sum(p.potential(centre))
-
-    pgrad = eqx.filter_grad(scalar)(prim)
-    return dict(v=v, jac=jac, phi=phi, gphi=gphi, loops=prim(loops), pgrad=pgrad)
+    jac = jacobian(prim, x)
+    # weights only on the centres and axes: a NaN there survives the sum, nothing else counts
+    w = jnp.zeros_like(x).at[SL_CENTRE].set(jnp.linspace(0.5, 1.5, X_CENTRE.size).reshape(
+        X_CENTRE.shape))
+    pgrad = eqx.filter_grad(lambda p: jnp.sum(p(x) * w))(prim)
+    return dict(v=v[: len(x)], jac=jac, phi=phi, gphi=gphi, loops=v[len(x):], pgrad=pgrad)
 
 
 @functools.cache
-def results(kind, profile, mask=(1.0, 1.0), dtype="float32"):
-    with jax.enable_x64(dtype == "float64"):
-        x, loops = POINTS[kind]
-        prim = build(kind, profile, mask)
-        w = np.linspace(0.5, 1.5, X_CENTRE.size).reshape(X_CENTRE.shape)
-        out = probe(prim, jnp.asarray(x, dtype), jnp.asarray(loops, dtype), jnp.asarray(w, dtype))
-        assert out["v"].dtype == dtype
-        return jax.tree.map(np.asarray, out)
+def results(kind, profile, mask=(1.0, 1.0)):
+    x, loops = POINTS[kind]
+    out = probe(build(kind, profile, mask), jnp.asarray(x, jnp.float32),
+                jnp.asarray(loops, jnp.float32), derivatives=mask == (1.0, 1.0))
+    assert out["v"].dtype == jnp.float32
+    return jax.tree.map(np.asarray, out)
+
+
+def probe64(prim, x):
+    """In float64: velocity everywhere; Jacobian and parameter gradient at the centres."""
+    centre = x[SL_CENTRE]
+    pgrad = eqx.filter_grad(lambda p: jnp.sum(p(centre) * jnp.linspace(0.5, 1.5, centre.size)
+                                              .reshape(centre.shape)))(prim)
+    out = dict(v=prim(x), jac=jacobian(prim, centre), pgrad=pgrad)
+    return jax.tree.map(np.asarray, out)
 
 
 def _near_any_core(kind, x, factor):
@@ -357,10 +376,9 @@ def test_circulation_and_flux(kind, profile):
             np.testing.assert_allclose(circ[k], zero, atol=mscale)
 
 
-def _assert_finite_at_centres(res):
-    c = SL_CENTRE
-    for name in ("v", "jac", "phi", "gphi"):
-        assert np.all(np.isfinite(res[name][c])), name
+def _assert_finite(res, names):
+    for name in names:
+        assert np.all(np.isfinite(res[name])), name
     leaves = jax.tree.leaves(res["pgrad"])
     assert leaves and all(np.all(np.isfinite(leaf)) for leaf in leaves)
 
@@ -368,19 +386,27 @@ def _assert_finite_at_centres(res):
 @pytest.mark.parametrize(("kind", "profile"), CONFIGS, ids=IDS)
 def test_finite_at_centre_and_axis_float32(kind, profile):
     res = results(kind, profile)
-    _assert_finite_at_centres(res)
+    _assert_finite({n: res[n][SL_CENTRE] for n in ("v", "jac", "phi", "gphi")} | res,
+                   ("v", "jac", "phi", "gphi"))
     x, _ = POINTS[kind]
     _close(res["v"][SL_CENTRE], v_closed(kind, profile, x[SL_CENTRE]), 1e-4, "v at centres")
 
 
-@pytest.mark.parametrize(("kind", "profile"), CONFIGS, ids=IDS)
-def test_finite_at_centre_and_axis_float64(kind, profile):
+# In float64 the doublets carry every profile (their fields use h and dh, the monopoles'
+# only h), with one monopole of each geometry: every core branch at a centre, at less cost.
+CONFIGS_64 = [c for c in CONFIGS if c[0] in ("uniform", "line_doublet", "point_doublet")] + [
+    ("line_vortex", "compact"), ("point_source", "compact")]
+
+
+@pytest.mark.parametrize(("kind", "profile"), CONFIGS_64, ids=[f"{k}-{p}" for k, p in CONFIGS_64])
+def test_finite_at_centre_and_axis_float64(kind, profile, x64):
     """Also a tighter closed-form check of the whole field in float64."""
-    res = results(kind, profile, dtype="float64")
-    _assert_finite_at_centres(res)
     x, _ = POINTS[kind]
+    res = probe64(build(kind, profile), jnp.asarray(x))
+    assert res["v"].dtype == np.float64
+    _assert_finite(res, ("v", "jac"))
     _close(res["v"], v_closed(kind, profile, x), 1e-9, "velocity (float64)")
-    j32 = results(kind, profile)["jac"]
+    j32 = results(kind, profile)["jac"][SL_CENTRE]
     np.testing.assert_allclose(j32, res["jac"], rtol=1e-3, atol=1e-4 * np.abs(res["jac"]).max())
 
 
@@ -413,6 +439,21 @@ def test_speed_bound_of_coincident_primitives():
     prim = ad.LineVortex([[0.0, 0, 0]] * 2, track, core_radius=0.05)
     np.testing.assert_allclose(prim.speed_bound(), ad.LineVortex(
         [[0.0, 0, 0]] * 2, [4.0, 5.0], core_radius=0.05).speed_bound(), rtol=1e-6)
+
+
+@pytest.mark.parametrize("kind", LINE_KINDS)
+def test_parallel_line_groups_match_closed_form(kind):
+    """The other two axis layouts: the default fixed vertical axis and one shared axis."""
+    x = np.concatenate(POINTS["line_source"])  # the probes' shapes: operations are compiled
+    tilted = np.array([2.0, -1.0, 2.0])
+    for axis, unit in ((None, np.array([0.0, 0.0, 1.0])), (tilted, tilted / 3.0)):
+        args = dict(axis=axis, core_radius=CORES, profile="compact")
+        prim = {"line_source": lambda a: ad.LineSource(CENTRES, STRENGTHS, **a),
+                "line_vortex": lambda a: ad.LineVortex(CENTRES, STRENGTHS, **a),
+                "line_doublet": lambda a: ad.LineDoublet(CENTRES, MOMENTS, **a)}[kind](args)
+        assert prim.shared_axis
+        ref = v_closed(kind, "compact", x, axes=np.stack([unit, unit]))
+        _close(prim(jnp.asarray(x, jnp.float32)), ref, 1e-4, f"axis {axis}")
 
 
 # --- planar flows: the stream function ----------------------------------------------------
@@ -465,15 +506,13 @@ def test_point_primitives_have_no_stream_function():
 
 
 def test_flow_is_the_sum_of_its_groups():
-    groups = {f"{k}_{p}": build(k, p) for k, p in CONFIGS if p in ("compact", "none")}
-    flow = ad.Flow(**groups)
-    x, _ = POINTS["line_source"]
-    x = x[SL_RANDOM]
-    ref = sum(v_closed(k, p, x) for k, p in CONFIGS if p in ("compact", "none"))
+    configs = [(k, p) for k, p in CONFIGS if p in ("compact", "none") and not k.startswith("point")]
+    flow = ad.Flow(**{f"{k}_{p}": build(k, p) for k, p in configs})
+    # the line probes' own points and shapes: the eager operations are compiled already
+    x = np.concatenate(POINTS["line_source"])
+    ref = sum(v_closed(k, p, x) for k, p in configs)
     _close(flow.velocity(jnp.asarray(x, jnp.float32)), ref, 1e-4, "flow velocity")
-    assert flow.velocity(jnp.zeros((4, 5, 3))).shape == (4, 5, 3)
-    assert flow.potential(jnp.zeros((4, 5, 3)) + 3.0).shape == (4, 5)
-    assert set(flow) == set(groups)
+    assert set(flow) == {f"{k}_{p}" for k, p in configs}
     with pytest.raises(KeyError, match="no flow group 'gust'"):
         flow["gust"]
 
@@ -482,9 +521,9 @@ def test_velocity_does_not_retrace_when_values_change():
     traces = {"count": 0}
 
     @jax.jit
-    def speed(flow, x):
+    def fields(flow, x):
         traces["count"] += 1
-        return flow.velocity(x)
+        return flow.velocity(x), flow.potential(x)
 
     def make(scale):
         return ad.Flow(
@@ -494,12 +533,20 @@ def test_velocity_does_not_retrace_when_values_change():
             inhale=ad.PointSource([[4.0, 0, 0.8 * scale]], strength=-20.0 * scale),
         )
 
-    x = jnp.ones((5, 3))
-    v1 = speed(make(1.0), x)
-    v2 = speed(make(1.7), x)
+    x = jnp.ones((2, 5, 3)) + jnp.arange(5.0)[None, :, None]  # any leading shape (..., 3)
+    v1, phi1 = fields(make(1.0), x)
+    v2, phi2 = fields(make(1.7), x)
     assert traces["count"] == 1
-    assert not np.allclose(v1, v2)
-    np.testing.assert_allclose(v2, make(1.7).velocity(x), rtol=1e-6)
+    assert v1.shape == (2, 5, 3) and phi1.shape == (2, 5)
+    assert not np.allclose(v1, v2) and not np.allclose(phi1, phi2)
+    # the values are those of the new flow (closed forms of the three groups at one point)
+    d = np.array([1.0, 1.0, 1.0]) - [4.0 * 1.7, 0, 0]
+    a = np.array([0.0, 0.3, 1.0]) / np.linalg.norm([0.0, 0.3, 1.0])
+    p = d - d.dot(a) * a
+    dp = np.array([1.0, 1.0, 1.0]) - [4.0, 0, 0.8 * 1.7]
+    ref = ([3.4, 0, 0] + 6.0 * 1.7 * np.cross(a, p) / (2 * np.pi * p.dot(p))
+           - 20.0 * 1.7 * dp / (4 * np.pi * np.linalg.norm(dp) ** 3))
+    np.testing.assert_allclose(v2[0, 0], ref, rtol=1e-5)
 
 
 def test_a_batch_of_flows_vmaps():

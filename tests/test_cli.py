@@ -1,0 +1,227 @@
+"""The `aerodiff` command, run in-process through `main(argv)`, and the trajectory plot."""
+
+import contextlib
+import io
+import json
+import runpy
+import sys
+from pathlib import Path
+
+import matplotlib
+import matplotlib.image
+import numpy as np
+import pytest
+
+import aerodiff as ad
+from aerodiff import cli, plot, scenes
+
+matplotlib.use("Agg")
+
+
+def run(argv):
+    """main(argv) with its stdout and stderr captured: (status, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = cli.main(argv)
+    return status, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    """`aerodiff demo leaves --small` once for the whole module."""
+    folder = tmp_path_factory.mktemp("demo") / "leaves"
+    status, stdout, stderr = run(["demo", "leaves", "--small", "--out", str(folder)])
+    return status, stdout, stderr, folder
+
+
+@pytest.fixture(scope="module")
+def summary(demo):
+    return json.loads((demo[3] / "summary.json").read_text())
+
+
+def test_demo_succeeds_and_says_what_it_does(demo):
+    status, stdout, stderr, _ = demo
+    assert status == 0, stdout + stderr
+    for word in ("building", "compiling", "simulat", "writing", "done"):
+        assert word in stdout
+    assert "8 leaves" in stdout
+
+
+def test_demo_writes_a_real_picture(demo):
+    png = demo[3] / "trajectories.png"
+    assert png.is_file()
+    image = matplotlib.image.imread(png)
+    assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 600
+    rgb = image[..., :3]
+    assert rgb.std() > 0.05  # not blank
+    # many colours: the paths, not just axes on white
+    colours = np.unique((rgb.reshape(-1, 3) * 255).astype(np.uint8), axis=0)
+    assert len(colours) > 50
+    assert png.stat().st_size < 200_000
+
+
+def test_summary_has_the_scene_settings_and_results(summary):
+    assert summary["scene"] == "leaves" and summary["small"] is True and summary["seed"] == 0
+    simulation = summary["simulation"]
+    assert simulation["t1"] == 1.0 and simulation["dt"] == pytest.approx(1 / 240)
+    assert simulation["steps"] == 240
+    assert simulation["frames"] == 240 // simulation["save_every"] + 1
+    assert simulation["substeps"] >= 1
+    assert simulation["integration_step_s"] == pytest.approx(
+        simulation["dt"] / simulation["substeps"])
+    flow = summary["parameters"]["flow"]
+    assert flow["wind"]["type"] == "Uniform" and flow["wind"]["velocity"] == [4.0, 0.0, 0.0]
+    assert flow["roller"]["type"] == "LineVortex"
+    assert flow["roller"]["strength"] == [25.0] and flow["roller"]["axis"] == [0.0, 1.0, 0.0]
+    leaves = summary["parameters"]["bodies"]["leaves"]
+    assert leaves["type"] == "Leaves" and leaves["positions"]["shape"] == [8, 7, 3]
+    assert len(leaves["triangles"]) == 6
+    assert summary["parameters"]["ground"]["type"] == "Ground"
+    timing = summary["timing"]
+    # compile_s is 0 when this process compiled the same simulation before
+    assert 0 <= timing["compile_s"] <= timing["wall_s"] <= timing["total_s"]
+    assert timing["wall_s"] > 0
+    assert summary["result"] == {"successful": True, "message": "successful"}
+
+
+def test_summary_motion_matches_the_trajectory(summary):
+    """The numbers in summary.json are what they say: recompute them from a run of the same
+    scene (compiled already, so cheap)."""
+    motion = summary["bodies"]["leaves"]
+    scene, settings = scenes.get("leaves", small=True)
+    traj = ad.simulate(scene, **settings.simulate_kwargs())
+    c = np.asarray(traj["leaves"].centroids)
+    peak = c[..., 2].max(0)
+    assert motion["count"] == 8
+    assert motion["lift_height_m"] == 0.5
+    assert motion["fraction_lifted"] == pytest.approx(np.mean(peak > 0.5))
+    assert motion["max_height_m"] == pytest.approx(peak.max(), rel=1e-4)
+    travel = np.linalg.norm(c[-1, :, :2] - c[0, :, :2], axis=-1)
+    assert motion["mean_travel_m"] == pytest.approx(travel.mean(), rel=1e-4)
+    # and they are sane: most leaves flew, up to a metre or more, and moved downstream
+    assert motion["fraction_lifted"] >= 0.5 and 1.0 < motion["max_height_m"] < 10.0
+    assert motion["mean_travel_m"] > 1.0 and motion["mean_turns"] > 0.5
+
+
+def test_list_shows_the_scenes():
+    status, stdout, _ = run(["demo", "--list"])
+    assert status == 0
+    assert "leaves" in stdout and scenes.describe("leaves") in stdout
+
+
+def test_unknown_scene_fails_and_lists_the_valid_ones(tmp_path):
+    status, _, stderr = run(["demo", "cyclone-typo", "--out", str(tmp_path)])
+    assert status == 2
+    assert "unknown scene 'cyclone-typo'" in stderr and "leaves" in stderr
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["demo", "--seed", "x"], "invalid int value"),
+    ([], "required"),
+    (["render"], "invalid choice"),
+    (["demo", "--bogus"], "unrecognized arguments"),
+])
+def test_bad_arguments_give_argparse_errors(argv, message):
+    status, _, stderr = run(argv)
+    assert status == 2 and message in stderr and "usage:" in stderr
+
+
+def test_help_and_default_scene():
+    status, stdout, _ = run(["demo", "--help"])
+    assert status == 0 and "--small" in stdout
+    parser, _ = cli._parsers()
+    assert parser.parse_args(["demo"]).name == cli.DEFAULT_DEMO == "leaves"
+
+
+def test_python_dash_m_aerodiff(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["aerodiff", "demo", "--list"])
+    with pytest.raises(SystemExit) as exit_info:
+        runpy.run_module("aerodiff", run_name="__main__")
+    assert exit_info.value.code == 0
+    assert "leaves" in capsys.readouterr().out
+
+
+# --- plot.trajectories ------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def straight():
+    """Two bodies on known straight paths: frames at t = 0, 1, 2 s."""
+    t = np.array([0.0, 1.0, 2.0])
+    c = np.stack([np.stack([t, 0 * t, 1 + t], -1), np.stack([-t, 1 + 0 * t, 2 * t], -1)], 1)
+    body = ad.BodyTrajectory(positions=c, velocities=np.zeros_like(c), centroids=c)
+    return ad.Trajectory(times=t, bodies={"dust": body}, finite=np.ones(3, bool),
+                         result=ad.RESULTS.successful), c
+
+
+@pytest.mark.parametrize("projection, axes", [("xz", (0, 2)), ("xy", (0, 1)), ("yz", (1, 2))])
+def test_trajectories_draws_one_line_per_body_through_the_centroids(straight, projection,
+                                                                     axes):
+    from matplotlib.figure import Figure
+
+    traj, c = straight
+    ax = Figure().add_subplot()
+    assert plot.trajectories(traj, "dust", ax=ax, projection=projection, ground=0.0) is ax
+    paths = [line for line in ax.lines if line.get_label() != "ground"]
+    assert len(paths) == 2
+    for b, line in enumerate(paths):
+        np.testing.assert_allclose(line.get_xydata(), c[:, b][:, list(axes)])
+    grounds = [line for line in ax.lines if line.get_label() == "ground"]
+    assert len(grounds) == (1 if 2 in axes else 0)  # the ground line where z is shown
+    if grounds:
+        np.testing.assert_allclose(grounds[0].get_ydata(), 0.0)
+    # start and end markers at the first and last centroids
+    start, end = ax.collections[:2]
+    np.testing.assert_allclose(start.get_offsets(), c[0][:, list(axes)])
+    np.testing.assert_allclose(end.get_offsets(), c[-1][:, list(axes)])
+
+
+def test_trajectories_3d_and_new_figures(straight):
+    from matplotlib.figure import Figure
+
+    traj, c = straight
+    ax = Figure().add_subplot(projection="3d")
+    plot.trajectories(traj, "dust", ax=ax, projection="3d")
+    x, y, z = ax.lines[0].get_data_3d()
+    np.testing.assert_allclose(np.stack([x, y, z], -1), c[:, 0])
+    import matplotlib.pyplot as plt
+
+    ax = plot.trajectories(traj, "dust")  # no ax: a new pyplot figure
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "z (m)"
+    plt.close(ax.figure)
+
+
+def test_trajectories_refuses_bad_input(straight):
+    from matplotlib.figure import Figure
+
+    traj, _ = straight
+    with pytest.raises(ValueError, match="projection must be one of"):
+        plot.trajectories(traj, "dust", projection="side")
+    with pytest.raises(KeyError, match="no body group 'leaves'"):
+        plot.trajectories(traj, "leaves", ax=Figure().add_subplot())
+    with pytest.raises(ValueError, match="3D Axes"):
+        plot.trajectories(traj, "dust", ax=Figure().add_subplot(), projection="3d")
+
+
+# --- the README's promises -----------------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+MAIN_JOB = "python3 -m pip install -e . && aerodiff demo leaves"
+TEST_JOB = 'python3 -m pip install -e ".[test]" && python3 -m pytest'
+
+
+def test_readme_gives_two_set_up_commands_and_ci_runs_the_test_one_verbatim():
+    readme = (ROOT / "README.md").read_text()
+    assert MAIN_JOB in readme and TEST_JOB in readme
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert ci.startswith("#!/usr/bin/env bash") and "set -euo pipefail" in ci
+    assert any(line.startswith(TEST_JOB) for line in ci.splitlines())
+    assert "ruff check ." in ci
+
+
+def test_readme_picture_is_committed_and_small():
+    assert "docs/demo-leaves.png" in (ROOT / "README.md").read_text()
+    png = ROOT / "docs" / "demo-leaves.png"
+    assert 10_000 < png.stat().st_size < 200_000
+    assert matplotlib.image.imread(png)[..., :3].std() > 0.05
