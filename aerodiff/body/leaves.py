@@ -293,38 +293,46 @@ class Leaves(AbstractBody):
         return to_component_major(self.positions), to_component_major(self.velocities)
 
     def accelerations(self, x, v, fluid_velocity, gravity):
-        x, v, fluid_velocity = (jnp.stack(c) for c in (x, v, fluid_velocity))  # (3, L, V)
-        n_verts = x.shape[-1]
-        force = [jnp.zeros_like(x[:, :, 0]) for _ in range(n_verts)]  # (3, L) each
-        for i, j, k in self.triangles:
-            xi, xj, xk = x[:, :, i], x[:, :, j], x[:, :, k]
-            n_raw = _cross(xj - xi, xk - xi)
-            twice_area = _norm(n_raw)
-            normal = n_raw / jnp.maximum(twice_area, 1e-12)[None]
-            area = 0.5 * twice_area
-            v_rel = (fluid_velocity[:, :, i] + fluid_velocity[:, :, j] + fluid_velocity[:, :, k]
-                     - v[:, :, i] - v[:, :, j] - v[:, :, k]) / 3.0
-            vn_scalar = jnp.sum(v_rel * normal, 0)
-            v_n = vn_scalar[None] * normal
-            v_t = v_rel - v_n
-            speed = _norm(v_rel) if self.normal_force == "paper" else jnp.abs(vn_scalar)
-            # per-leaf scalars (L,) broadcast over the component axis of (3, L)
-            f = ((area * self.normal_drag * speed / 3.0)[None] * v_n
-                 + (area * self.tangential_drag / 3.0)[None] * v_t)
-            force[i] = force[i] + f
-            force[j] = force[j] + f
-            force[k] = force[k] + f
-        for s, (i, j) in enumerate(self.springs):
-            d = x[:, :, j] - x[:, :, i]
-            length = _norm(d)
-            unit = d / jnp.maximum(length, 1e-12)[None]
-            closing = jnp.sum((v[:, :, j] - v[:, :, i]) * unit, 0)
-            f = (self.stiffness[:, s] * (length - self.rest_lengths[:, s])
-                 + self.damping[:, s] * closing)[None] * unit
-            force[i] = force[i] + f
-            force[j] = force[j] - f
-        acc = jnp.stack(force, -1) / self.masses[None] + gravity[:, None, None]
+        # Vectorised over triangles and springs (gathers by static vertex indices, forces
+        # summed onto vertices by constant incidence matrices): a loop per triangle and per
+        # spring made a graph whose reverse-mode compile took over a minute.
+        x, v, vf = (jnp.stack(c) for c in (x, v, fluid_velocity))  # (3, L, V)
+        tri = np.asarray(self.triangles)  # (T, 3)
+        xi, xj, xk = (x[:, :, tri[:, c]] for c in range(3))  # (3, L, T)
+        n_raw = _cross(xj - xi, xk - xi)
+        twice_area = _norm(n_raw)  # (L, T)
+        normal = n_raw / jnp.maximum(twice_area, 1e-12)[None]
+        area = 0.5 * twice_area
+        v_rel = (vf[:, :, tri].sum(-1) - v[:, :, tri].sum(-1)) / 3.0  # (3, L, T)
+        vn_scalar = jnp.sum(v_rel * normal, 0)
+        v_n = vn_scalar[None] * normal
+        v_t = v_rel - v_n
+        speed = _norm(v_rel) if self.normal_force == "paper" else jnp.abs(vn_scalar)
+        f_tri = ((area * self.normal_drag[:, None] * speed / 3.0)[None] * v_n
+                 + (area * self.tangential_drag[:, None] / 3.0)[None] * v_t)
+        spr = np.asarray(self.springs)  # (S, 2)
+        d = x[:, :, spr[:, 1]] - x[:, :, spr[:, 0]]  # (3, L, S)
+        length = _norm(d)
+        unit = d / jnp.maximum(length, 1e-12)[None]
+        closing = jnp.sum((v[:, :, spr[:, 1]] - v[:, :, spr[:, 0]]) * unit, 0)
+        f_spr = (self.stiffness * (length - self.rest_lengths)
+                 + self.damping * closing)[None] * unit  # pulls vertex 0 toward vertex 1
+        tri_to_vertex, spring_to_vertex = self._incidence(x.shape[-1], x.dtype)
+        force = f_tri @ tri_to_vertex + f_spr @ spring_to_vertex  # (3, L, V)
+        acc = force / self.masses[None] + gravity[:, None, None]
         return acc[0], acc[1], acc[2]
+
+    def _incidence(self, n_verts: int, dtype):
+        """Constant (T, V) and (S, V) matrices: each triangle's force goes (a third, already
+        in f_tri) to its three vertices; a spring pulls its ends with opposite signs."""
+        tri = np.zeros((len(self.triangles), n_verts))
+        for t, verts in enumerate(self.triangles):
+            tri[t, list(verts)] = 1.0
+        spr = np.zeros((len(self.springs), n_verts))
+        for s, (i, j) in enumerate(self.springs):
+            spr[s, i] += 1.0
+            spr[s, j] -= 1.0
+        return jnp.asarray(tri, dtype), jnp.asarray(spr, dtype)
 
     def vertex_areas(self) -> np.ndarray:
         """Area (m^2) attributed to each vertex (a third of each adjacent triangle), (L, V)."""
