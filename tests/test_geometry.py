@@ -70,7 +70,7 @@ def test_cylinder_tilted():
     ]
     x = np.stack([frame_point(s, rho) for s, rho, _ in cases])
     np.testing.assert_allclose(sd(cyl, x), [e for *_, e in cases], atol=2e-6)
-    np.testing.assert_array_equal(np.asarray(cyl.contains(jnp.asarray(x[:3], jnp.float32))),
+    np.testing.assert_array_equal(np.asarray(cyl.contains(jnp.asarray(x, jnp.float32)))[:3],
                                   [True, True, False])
 
 

@@ -200,25 +200,25 @@ SL_CENTRE = slice(N_RANDOM + 2 * N_CORE, N_RANDOM + 2 * N_CORE + len(X_CENTRE))
 
 
 def jacobian(field, x):
-    """dv_i/dx_j at each point of x (N, 3), shape (N, 3, 3), by forward mode."""
+    """Values at x (N, 3) and derivatives d field / dx_j, stacked on the last axis."""
     eye = jnp.eye(3, dtype=x.dtype)
-    cols = [jax.jvp(field, (x,), (jnp.broadcast_to(eye[j][None, :], x.shape),))[1]
-            for j in range(3)]
-    return jnp.stack(cols, axis=-1)
+    outs = [jax.jvp(field, (x,), (jnp.broadcast_to(eye[j][None, :], x.shape),)) for j in range(3)]
+    return outs[0][0], jnp.stack([out[1] for out in outs], axis=-1)
 
 
 def probe(prim, x, loops, derivatives=True):
-    """Velocity, potential gradient at ``x`` and velocity on ``loops``; with ``derivatives``
-    also the Jacobian dv_i/dx_j, the potential, and the gradient w.r.t. all parameters of a
-    scalar of the velocity at the centres."""
+    """Velocity and potential gradient at ``x`` and velocity on ``loops``; with
+    ``derivatives`` also the Jacobian dv_i/dx_j, the potential and the gradient w.r.t. all
+    parameters of a scalar of the velocity at the centres.
+
+    Fields are pointwise, so forward derivatives along each axis at all points at once are
+    the per-point Jacobian columns (and forward mode reuses the compiled value operations).
+    """
     v = prim(jnp.concatenate([x, loops]))
-    # phi and v are pointwise: the gradient of the sum, and forward derivatives along each
-    # axis at all points at once, are the per-point gradient and Jacobian columns
-    gphi = jax.grad(lambda y: jnp.sum(prim.potential(y)))(x)
+    phi, gphi = jacobian(prim.potential, x)
     if not derivatives:
         return dict(v=v[: len(x)], gphi=gphi, loops=v[len(x):])
-    phi = prim.potential(x)
-    jac = jacobian(prim, x)
+    _, jac = jacobian(prim, x)
     # weights only on the centres and axes: a NaN there survives the sum, nothing else counts
     w = jnp.zeros_like(x).at[SL_CENTRE].set(jnp.linspace(0.5, 1.5, X_CENTRE.size).reshape(
         X_CENTRE.shape))
@@ -228,20 +228,22 @@ def probe(prim, x, loops, derivatives=True):
 
 @functools.cache
 def results(kind, profile, mask=(1.0, 1.0)):
-    x, loops = POINTS[kind]
-    out = probe(build(kind, profile, mask), jnp.asarray(x, jnp.float32),
-                jnp.asarray(loops, jnp.float32), derivatives=mask == (1.0, 1.0))
-    assert out["v"].dtype == jnp.float32
-    return jax.tree.map(np.asarray, out)
+    """The float32 probe of one group (cached; float32 even when called under x64)."""
+    with jax.enable_x64(False):
+        x, loops = POINTS[kind]
+        out = probe(build(kind, profile, mask), jnp.asarray(x, jnp.float32),
+                    jnp.asarray(loops, jnp.float32), derivatives=mask == (1.0, 1.0))
+        assert out["v"].dtype == jnp.float32
+        return jax.tree.map(np.asarray, out)
 
 
 def probe64(prim, x):
     """In float64: velocity everywhere; Jacobian and parameter gradient at the centres."""
-    centre = x[SL_CENTRE]
-    pgrad = eqx.filter_grad(lambda p: jnp.sum(p(centre) * jnp.linspace(0.5, 1.5, centre.size)
-                                              .reshape(centre.shape)))(prim)
-    out = dict(v=prim(x), jac=jacobian(prim, centre), pgrad=pgrad)
-    return jax.tree.map(np.asarray, out)
+    v, jac = jacobian(prim, x)
+    w = jnp.zeros_like(x).at[SL_CENTRE].set(jnp.linspace(0.5, 1.5, X_CENTRE.size).reshape(
+        X_CENTRE.shape))
+    pgrad = eqx.filter_grad(lambda p: jnp.sum(p(x) * w))(prim)
+    return jax.tree.map(np.asarray, dict(v=v, jac=jac[SL_CENTRE], pgrad=pgrad))
 
 
 def _near_any_core(kind, x, factor):
@@ -421,7 +423,7 @@ def test_speed_bound_holds(kind, profile):
 
 def test_speed_bound_of_coincident_primitives():
     """K coincident vortices turn K times as fast as one: the bound is summed over K."""
-    r = jnp.linspace(0.0, 0.2, 2001)
+    r = jnp.linspace(0.0, 0.2, sum(map(len, POINTS["line_source"])))  # a shape compiled already
     x = jnp.stack([r, jnp.zeros_like(r), jnp.zeros_like(r)], -1)
     for profile in ("compact", "lamb_oseen", "softened"):
         for cls in (ad.LineVortex, ad.LineSource):
