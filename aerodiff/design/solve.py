@@ -1,0 +1,358 @@
+"""solve(): find the free flow parameters that put the bodies on their targets.
+
+The optimiser is optimistix's. One ``optx.least_squares`` call is a single compiled loop that
+an interrupt cannot split, so solve() drives the solver's ``init`` / ``step`` / ``terminate``
+from Python with one compiled step: progress is shown between iterations, an interrupt (or a
+failure) lands between two of them, and the best design evaluated so far is always returned.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from ..scene import Scene
+from ..sim import Trajectory, simulate
+from .free import FreeParameters
+from .targets import AbstractTarget, report, residual_vector
+
+# a non-finite design (the simulation blew up) is scored as if every residual were this large,
+# so that trust-region solvers reject the step instead of failing
+NONFINITE_RESIDUAL = 1e3
+
+
+class Outcome(enum.Enum):
+    """How a solve ended; ``.message`` says it in words."""
+
+    converged = "converged: the solver's tolerances are met"
+    targets_met = "every target is met by every body"
+    max_steps = "stopped at max_steps before converging; the best design so far is returned"
+    stalled = "stalled: no improvement over the last iterations; the best design is returned"
+    diverged = "diverged: the simulation became non-finite; the best finite design is returned"
+    interrupted = "interrupted by the user; the best design so far is returned"
+    failed = "the solver failed; the best design so far is returned"
+
+    @property
+    def message(self) -> str:
+        return self.value
+
+    @property
+    def successful(self) -> bool:
+        return self in (Outcome.converged, Outcome.targets_met)
+
+
+@dataclasses.dataclass
+class DesignResult:
+    """What :func:`solve` returns.
+
+    Attributes:
+        scene: the best design found (the input scene with the free parameters solved).
+        parameters: the solved physical values, by dotted name.
+        initial_parameters: the same names at the start.
+        history: one dict per iteration: ``step``, ``loss`` (0.5 sum of squared residuals),
+            ``best_loss``, ``met`` (bodies meeting each target), ``seconds``.
+        report: per target, how many bodies meet it in the solved design.
+        initial_report: the same for the initial design.
+        holdout_report: the same for held-out bodies (``solve(..., holdout=...)``), or None.
+        result: an :class:`Outcome`; ``result.message`` says it in words.
+        stats: iterations, function evaluations, compile and wall times.
+        trajectory, initial_trajectory: simulations of the solved and the initial design.
+    """
+
+    scene: Scene
+    parameters: dict[str, np.ndarray]
+    initial_parameters: dict[str, np.ndarray]
+    history: list[dict[str, Any]]
+    report: list[dict[str, Any]]
+    initial_report: list[dict[str, Any]]
+    holdout_report: list[dict[str, Any]] | None
+    result: Outcome
+    stats: dict[str, Any]
+    trajectory: Trajectory
+    initial_trajectory: Trajectory
+
+    @property
+    def message(self) -> str:
+        return self.result.message
+
+
+_SOLVERS = {
+    "levenberg_marquardt": lambda rtol, atol: optx.LevenbergMarquardt(rtol=rtol, atol=atol),
+    "gauss_newton": lambda rtol, atol: optx.GaussNewton(rtol=rtol, atol=atol),
+    "dogleg": lambda rtol, atol: optx.Dogleg(rtol=rtol, atol=atol),
+    "bfgs": lambda rtol, atol: optx.BFGS(rtol=rtol, atol=atol),
+    "nonlinear_cg": lambda rtol, atol: optx.NonlinearCG(rtol=rtol, atol=atol),
+}
+
+
+def _make_solver(solver, rtol, atol):
+    if isinstance(solver, str):
+        try:
+            return _SOLVERS[solver](rtol, atol)
+        except KeyError:
+            raise ValueError(
+                f"solve: unknown solver {solver!r}; choose one of {sorted(_SOLVERS)} "
+                "or pass an optimistix least-squares solver or minimiser"
+            ) from None
+    if isinstance(solver, optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser):
+        return solver
+    raise TypeError(f"solve: solver must be a name or an optimistix solver, got {solver!r}")
+
+
+def _frame_stride(n_steps: int, dt: float, frame_rate: float) -> int:
+    """The largest divisor of n_steps whose frames are at least ``frame_rate`` per second."""
+    want = max(1, int(1.0 / (frame_rate * dt)))
+    return max(d for d in range(1, want + 1) if n_steps % d == 0)
+
+
+def _stack_members(members: Sequence[dict]):
+    """Body sets of identical structure stacked on a leading axis, for vmap."""
+    leaves0, treedef0 = jax.tree.flatten(members[0])
+    for i, m in enumerate(members[1:], 1):
+        leaves, treedef = jax.tree.flatten(m)
+        if treedef != treedef0 or any(
+            jnp.shape(a) != jnp.shape(b) for a, b in zip(leaves, leaves0, strict=True)
+        ):
+            raise ValueError(
+                f"solve: ensemble member {i} differs in structure or sizes from member 0; "
+                "members must be the same body groups with the same numbers of bodies"
+            )
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *members)
+
+
+def solve(
+    scene: Scene,
+    targets: Sequence[AbstractTarget],
+    free: FreeParameters,
+    t1: float,
+    dt: float,
+    *,
+    solver: str | optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser = "levenberg_marquardt",
+    rtol: float = 1e-4,
+    atol: float = 1e-6,
+    max_steps: int = 40,
+    substeps: int = 1,
+    frame_rate: float = 60.0,
+    checkpoint: str = "nested",
+    regularisation: float = 0.0,
+    jac: str = "auto",
+    ensemble: Sequence[dict] | None = None,
+    holdout: dict | None = None,
+    patience: int = 8,
+    verbose: bool = True,
+    callback: Callable[..., Any] | None = None,
+) -> DesignResult:
+    """Solve for the free parameters so that the bodies meet their targets.
+
+    Arguments:
+        scene: the initial design (:class:`~aerodiff.Scene`).
+        targets: :mod:`~aerodiff.design.targets` (Keyframe, Path, Capture, Avoid).
+        free: which parameters may change, from :func:`~aerodiff.free`.
+        t1, dt: simulated span and step in s (as for :func:`~aerodiff.simulate`).
+        solver: ``"levenberg_marquardt"`` (default), ``"gauss_newton"``, ``"dogleg"``
+            (least squares), ``"bfgs"``, ``"nonlinear_cg"`` (minimise 0.5 |r|^2), or an
+            optimistix solver instance.
+        rtol, atol: the solver's tolerances; max_steps: its iteration limit.
+        substeps, checkpoint: as for :func:`~aerodiff.simulate`.
+        frame_rate: frames per second at which targets see the bodies.
+        regularisation: weight of the pull toward the initial design (dimensionless).
+        jac: ``"fwd"``, ``"bwd"`` or ``"auto"`` (forward mode when there are fewer free
+            parameters than residuals) for least-squares solvers.
+        ensemble: optional list of alternative ``bodies`` dicts (same groups and sizes as
+            ``scene.bodies``); the design is optimised over all of them at once.
+        holdout: an optional ``bodies`` dict not optimised on; the result reports how the
+            solved design does on it.
+        patience: stop as stalled after this many iterations without a better design.
+        verbose: print one line per iteration.
+        callback: called after every iteration with keyword arguments ``step``, ``loss``,
+            ``best_loss``, ``met``, ``parameters`` (e.g. a notebook progress bar).
+
+    Returns:
+        A :class:`DesignResult`. Never raises for a failed or interrupted solve: the best
+        design evaluated so far is returned with an honest ``result``.
+    """
+    # ---- checks in plain Python, before tracing ----
+    if not isinstance(scene, Scene):
+        raise TypeError(f"solve: scene must be an aerodiff.Scene, got {type(scene).__name__}")
+    targets = list(targets)
+    if not targets:
+        raise ValueError("solve: give at least one target")
+    for target in targets:
+        if not isinstance(target, AbstractTarget):
+            raise TypeError(f"solve: targets must be aerodiff targets, got {target!r}")
+        target.validate(scene, t1)
+    if not isinstance(free, FreeParameters):
+        raise TypeError("solve: free must come from aerodiff.free(scene, 'flow.group.field', ...)")
+    if free.size == 0:
+        raise ValueError("solve: no free parameters")
+    if jac not in ("auto", "fwd", "bwd"):
+        raise ValueError(f"solve: jac must be 'auto', 'fwd' or 'bwd', got {jac!r}")
+    if not isinstance(max_steps, int) or max_steps < 1:
+        raise ValueError(f"solve: max_steps must be a positive integer, got {max_steps!r}")
+    if regularisation < 0:
+        raise ValueError(f"solve: regularisation must be >= 0, got {regularisation!r}")
+    opt = _make_solver(solver, rtol, atol)
+    n_steps = round(t1 / dt)
+    save_every = _frame_stride(n_steps, dt, frame_rate)
+    sim_kwargs = dict(save_every=save_every, substeps=substeps, checkpoint=checkpoint,
+                      check_stability=False, throw=False)
+    # the initial design must be simulable at this step: refuse it early with the usual message
+    initial = simulate(scene, t1, dt, save_every=save_every, substeps=substeps)
+    members = _stack_members([scene.bodies, *ensemble]) if ensemble else None
+
+    def simulate_all(s: Scene):
+        if members is None:
+            return [simulate(s, t1, dt, **sim_kwargs)]
+
+        def one(bodies):
+            return simulate(eqx.tree_at(lambda q: q.bodies, s, bodies), t1, dt, **sim_kwargs)
+
+        batched = eqx.filter_vmap(one)(members)
+        count = jax.tree.leaves(members)[0].shape[0]
+        return [jax.tree.map(lambda a, i=i: a[i], batched) for i in range(count)]
+
+    reg_weight = math.sqrt(regularisation)
+
+    def residual_fn(y, base: Scene):
+        s = free.apply(base, y)
+        trajs = simulate_all(s)
+        r = jnp.concatenate([residual_vector(targets, tr) for tr in trajs])
+        finite = jnp.all(jnp.isfinite(r))
+        r = jnp.where(jnp.isfinite(r), r, NONFINITE_RESIDUAL)
+        if reg_weight:
+            r = jnp.concatenate([r, reg_weight * free.regularisation(y)])
+        met = jnp.stack([sum(jnp.sum(t.met(tr)) for tr in trajs) for t in targets])
+        return r, (0.5 * jnp.sum(r * r), met, finite)
+
+    is_minimiser = isinstance(opt, optx.AbstractMinimiser)
+
+    def fn(y, base):
+        r, aux = residual_fn(y, base)
+        return (aux[0], aux) if is_minimiser else (r, aux)
+
+    y0 = free.initial()
+    f_struct, aux_struct = eqx.filter_eval_shape(fn, y0, scene)
+    n_residuals = int(np.prod(jax.eval_shape(lambda: residual_fn(y0, scene)[0]).shape))
+    jac_mode = jac if jac != "auto" else ("fwd" if free.size <= n_residuals else "bwd")
+    options = {} if is_minimiser else {"jac": jac_mode}
+    tags = frozenset()
+    state0 = opt.init(fn, y0, scene, options, f_struct, aux_struct, tags)
+    dynamic0, static_state = eqx.partition(state0, eqx.is_array)
+
+    @eqx.filter_jit
+    def step(y, dynamic, base):
+        state = eqx.combine(static_state, dynamic)
+        new_y, new_state, _ = opt.step(fn, y, base, options, state, tags)
+        terminate, result = opt.terminate(fn, new_y, base, options, new_state, tags)
+        new_dynamic, _ = eqx.partition(new_state, eqx.is_array)
+        # optimistix keeps the auxiliary output of the accepted iterate new_y in its state
+        return new_y, new_dynamic, new_state.aux, terminate, result
+
+    totals = [sum(t.met(tr).shape[0] for tr in ([initial] * (1 + len(ensemble or ()))))
+              for t in targets]
+    history: list[dict[str, Any]] = []
+    best_y, best_loss = y0, math.inf
+    outcome = Outcome.max_steps
+    y, dynamic = y0, dynamic0
+    t_start = time.perf_counter()
+    first_step_s = None
+    since_best = 0
+    if verbose:
+        print(f"solve: {free.size} free values ({', '.join(free.names)}), {n_residuals} "
+              f"residuals, {type(opt).__name__} (jac={jac_mode}), up to {max_steps} steps; "
+              "compiling the first step ...", flush=True)
+    try:
+        for k in range(max_steps):
+            t0 = time.perf_counter()
+            y, dynamic, aux, terminate, result = step(y, dynamic, scene)
+            evaluated = y
+            loss, met, finite = float(aux[0]), np.asarray(aux[1]), bool(aux[2])
+            seconds = time.perf_counter() - t0
+            if first_step_s is None:
+                first_step_s = seconds
+            if finite and loss < best_loss:
+                best_y, best_loss, since_best = evaluated, loss, 0
+            else:
+                since_best += 1
+            entry = {"step": k + 1, "loss": loss, "best_loss": best_loss,
+                     "met": [int(m) for m in met], "finite": finite, "seconds": seconds}
+            history.append(entry)
+            if verbose:
+                met_text = ", ".join(f"{int(m)}/{n}" for m, n in zip(met, totals, strict=True))
+                print(f"  step {k + 1:3d}  loss {loss:.4e}  best {best_loss:.4e}  "
+                      f"met [{met_text}]  {seconds:.2f} s", flush=True)
+            if callback is not None:
+                callback(step=k + 1, loss=loss, best_loss=best_loss, met=entry["met"],
+                         parameters=free.values(evaluated))
+            if finite and all(int(m) == n for m, n in zip(met, totals, strict=True)):
+                best_y, best_loss = evaluated, min(best_loss, loss)
+                outcome = Outcome.targets_met
+                break
+            if bool(terminate):
+                outcome = (Outcome.converged if result == optx.RESULTS.successful
+                           else Outcome.failed)
+                break
+            if since_best >= patience:
+                outcome = Outcome.diverged if not finite else Outcome.stalled
+                break
+    except KeyboardInterrupt:
+        outcome = Outcome.interrupted
+        if verbose:
+            print("solve: interrupted; keeping the best design so far", flush=True)
+    wall = time.perf_counter() - t_start
+    if not math.isfinite(best_loss):
+        best_y = y0
+    solved = free.apply(scene, best_y)
+    final = simulate(solved, t1, dt, **{**sim_kwargs, "checkpoint": "none"})
+    holdout_report = None
+    if holdout is not None:
+        held = simulate(eqx.tree_at(lambda q: q.bodies, solved, dict(holdout)), t1, dt,
+                        **{**sim_kwargs, "checkpoint": "none"})
+        holdout_report = report(targets, held)
+    iterations = len(history)
+    stats = {
+        "iterations": iterations,
+        "free_values": free.size,
+        "residuals": n_residuals,
+        "jac": jac_mode,
+        "solver": type(opt).__name__,
+        "frame_rate": 1.0 / (save_every * dt),
+        "first_step_s": first_step_s,
+        "seconds": wall,
+        "seconds_per_iteration": ((wall - first_step_s) / (iterations - 1)
+                                  if iterations > 1 and first_step_s is not None else None),
+        "initial_loss": history[0]["loss"] if history else None,
+        "best_loss": best_loss if math.isfinite(best_loss) else None,
+    }
+    result = DesignResult(
+        scene=solved,
+        parameters={k: np.asarray(v) for k, v in free.values(best_y).items()},
+        initial_parameters={k: np.asarray(v) for k, v in free.values(y0).items()},
+        history=history,
+        report=report(targets, final),
+        initial_report=report(targets, initial),
+        holdout_report=holdout_report,
+        result=outcome,
+        stats=stats,
+        trajectory=final,
+        initial_trajectory=initial,
+    )
+    if verbose:
+        print(f"solve: {outcome.message} after {iterations} steps in {wall:.1f} s", flush=True)
+        for row in result.report:
+            print(f"  {row['target']}: {row['met']}/{row['total']} met", flush=True)
+        if holdout_report is not None:
+            for row in holdout_report:
+                print(f"  held out, {row['target']}: {row['met']}/{row['total']} met", flush=True)
+    return result
+

@@ -1,0 +1,631 @@
+"""Design targets: what the animator asks of the bodies, turned into smooth residuals.
+
+A target names a body group of the scene (``"leaves"``), optionally a subset of its bodies by
+index, and says where their centroids must be: inside a region at a time (:class:`Keyframe`),
+along a timed path (:class:`Path`), through a bin's mouth before a deadline (:class:`Capture`)
+or out of a region all the time (:class:`Avoid`). Each target maps a
+:class:`~aerodiff.Trajectory` to
+
+- ``residuals(traj)``: a weighted residual vector for least squares, in metres, smooth and
+  finite (with finite gradients) everywhere, exactly 0 where the target is met and growing
+  like the distance to it far away, so that a solver sees a slope while a leaf is still far
+  from where it should go;
+- ``met(traj)``: per selected body, whether the target is met (the hard criterion of reports).
+
+Times between saved frames are interpolated linearly between the two neighbouring frames.
+Distances outside a region pass through :func:`smooth_hinge`, ``max(s, 0)`` with its corner
+rounded over ``HINGE_WIDTH`` = 5 mm. Targets see centroids only: until exact obstacles exist,
+bodies pass through bin walls and slides unless an :class:`Avoid` target keeps them out.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float
+
+from .._checks import as_float_array, is_concrete
+from ..geometry import AbstractRegion, Box, Disk
+from ..sim import Trajectory
+
+HINGE_WIDTH = 0.005
+"""m: the width over which :func:`smooth_hinge` rounds the corner of max(s, 0)."""
+
+FRONT_PENALTY = 1.0
+"""Weight of the "approach from the front" term of a mouth :class:`Capture`'s gap."""
+
+
+def smooth_hinge(s: Float[ArrayLike, "..."], width: float = HINGE_WIDTH) -> Float[Array, "..."]:
+    """max(s, 0) with a rounded corner: 0 for s <= 0, s^2 / (2 width) for 0 < s < width and
+    s - width / 2 beyond (m in, m out). Continuously differentiable, exactly 0 inside."""
+    s = jnp.asarray(s)
+    s_pos = jnp.maximum(s, 0.0)
+    return jnp.where(s < width, s_pos * s_pos / (2.0 * width), s - 0.5 * width)
+
+
+def goal_hinge(s: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
+    """The residual of a distance ``s`` outside a goal: :func:`smooth_hinge` of
+    ``s + HINGE_WIDTH``. It vanishes only once a body is ``HINGE_WIDTH`` inside, so that a
+    solver that drives it to zero leaves the bodies inside, not on the boundary (where a
+    hinge with a flat corner would park them, unmet, and converge slowly)."""
+    return smooth_hinge(jnp.asarray(s) + HINGE_WIDTH)
+
+
+def _norm(v: Array) -> Array:
+    """|v| over the last axis with a finite gradient at v = 0 (where it is 0)."""
+    n2 = jnp.sum(v * v, axis=-1)
+    pos = n2 > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
+
+
+def _at_times(times: Array, x: Array, t) -> Array:
+    """Frames ``x`` (F, ...) interpolated linearly at times ``t`` (any shape) -> t.shape + ...;
+    held constant before the first and after the last frame."""
+    t = jnp.asarray(t, times.dtype)
+    if times.shape[0] == 1:
+        return jnp.broadcast_to(x[0], t.shape + x.shape[1:])
+    i = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
+    t0, t1 = times[i], times[i + 1]
+    u = jnp.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+    u = u.reshape(u.shape + (1,) * (x.ndim - 1))
+    return x[i] + u * (x[i + 1] - x[i])
+
+
+def _path_at(key_times: Array, points: Array, t: Array, spline: bool) -> Array:
+    """The animator's path at times ``t`` (F,) -> (F, 3): through ``points`` (P, 3) at
+    ``key_times`` (P,), piecewise linear or a C1 Catmull-Rom spline (cubic Hermite segments
+    whose tangent at a key point is the secant of its two neighbours, one-sided at the ends;
+    with two key points it is the straight line)."""
+    i = jnp.clip(jnp.searchsorted(key_times, t, side="right") - 1, 0, key_times.shape[0] - 2)
+    t0 = key_times[i]
+    h = key_times[i + 1] - t0
+    u = jnp.clip((t - t0) / h, 0.0, 1.0)[:, None]
+    p0, p1 = points[i], points[i + 1]
+    if not spline:
+        return p0 + u * (p1 - p0)
+    dt = jnp.diff(key_times)[:, None]
+    secant = jnp.diff(points, axis=0) / dt
+    inner = (points[2:] - points[:-2]) / (key_times[2:] - key_times[:-2])[:, None]
+    tangents = jnp.concatenate([secant[:1], inner, secant[-1:]], axis=0)
+    m0, m1 = tangents[i], tangents[i + 1]
+    hh = h[:, None]
+    u2, u3 = u * u, u * u * u
+    return ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * hh * m0
+            + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * hh * m1)
+
+
+def _segments_to(times: Array, x: Array, t_end: float | None):
+    """Straight segments between consecutive frames, cut at ``t_end`` (None: not cut).
+
+    Returns (start points (S, B, 3), end points (S, B, 3), valid (S,)): segment s runs from
+    frame s to frame s + 1, or to the interpolated state at ``t_end`` if that comes first;
+    segments starting at or after ``t_end`` are invalid (the first one never is). A single
+    frame gives one segment of zero length.
+    """
+    if times.shape[0] == 1:
+        return x, x, jnp.ones((1,), bool)
+    t0, t1 = times[:-1], times[1:]
+    a, b = x[:-1], x[1:]
+    if t_end is None:
+        return a, b, jnp.ones(t0.shape, bool)
+    u = jnp.clip((jnp.minimum(t1, t_end) - t0) / (t1 - t0), 0.0, 1.0)
+    b = a + u[:, None, None] * (b - a)
+    valid = (t0 < t_end) | (jnp.arange(t0.shape[0]) == 0)
+    return a, b, valid
+
+
+def _plane_crossing(disk: Disk, a: Array, b: Array):
+    """Heights of segment ends above the disk's plane and the segment's point nearest to it.
+
+    For a segment that crosses the plane that point is the crossing point, otherwise the end
+    nearer the plane. Returns (h_a, h_b, point) of shapes (...), (...), (..., 3).
+    """
+    ha, hb = disk.height(a), disk.height(b)
+    den = ha - hb
+    ok = jnp.abs(den) > 1e-12
+    # A segment parallel to the plane: either end will do; the division is kept safe.
+    s = jnp.where(ok, jnp.clip(ha / jnp.where(ok, den, 1.0), 0.0, 1.0), 0.0)
+    return ha, hb, a + s[..., None] * (b - a)
+
+
+def _crossed_disk(disk: Disk, a: Array, b: Array, front_to_back: bool) -> Array:
+    """Whether each segment a -> b passes through the disk (within its radius); with
+    ``front_to_back`` only from the +normal side (strictly in front) to behind or onto it."""
+    ha, hb, p = _plane_crossing(disk, a, b)
+    through = disk.radial_distance(p) <= disk.radius
+    if front_to_back:
+        return through & (ha > 0) & (hb <= 0)
+    return through & (ha * hb <= 0) & (ha != hb)
+
+
+def _frame_rms_scale(times: Array, mask: Array | None = None) -> Array:
+    """Per-frame factor 1 / sqrt(n) over the n frames of ``mask`` (0 elsewhere): the squared
+    sum of scaled residuals is then their mean over frames, whatever the frame rate."""
+    if mask is None:
+        return jnp.full(times.shape, 1.0 / math.sqrt(times.shape[0]), times.dtype)
+    n = jnp.maximum(jnp.sum(mask), 1).astype(times.dtype)
+    return jnp.where(mask, 1.0 / jnp.sqrt(n), 0.0)
+
+
+def _region_name(region) -> str:
+    return type(region).__name__
+
+
+def _time_text(t: float) -> str:
+    return f"{float(f'{float(t):.6g}')} s"  # 6 digits: float32 times print as typed
+
+
+def _check_common(kind: str, bodies, indices, weight):
+    if not isinstance(bodies, str) or not bodies:
+        raise TypeError(f"{kind}: bodies must be the name of a body group (a str), got {bodies!r}")
+    if indices is not None:
+        if isinstance(indices, str | bytes) or not isinstance(indices, Sequence | np.ndarray):
+            raise TypeError(
+                f"{kind}({bodies}): indices must be a sequence of body indices or None, "
+                f"got {indices!r}"
+            )
+        try:
+            idx = tuple(int(i) for i in indices)
+        except (TypeError, ValueError) as e:
+            raise TypeError(
+                f"{kind}({bodies}): indices must be integers, got {indices!r}"
+            ) from e
+        if any(i != j for i, j in zip(idx, np.asarray(indices).ravel().tolist(), strict=True)):
+            raise TypeError(f"{kind}({bodies}): indices must be integers, got {indices!r}")
+        if not idx:
+            raise ValueError(f"{kind}({bodies}): indices is empty; use None for all bodies")
+        if min(idx) < 0:
+            raise ValueError(f"{kind}({bodies}): indices must be non-negative, got {list(idx)}")
+        if len(set(idx)) != len(idx):
+            raise ValueError(f"{kind}({bodies}): indices contain duplicates: {list(idx)}")
+        indices = idx
+    weight = _check_number(f"{kind}({bodies})", "weight", weight, minimum=0.0)
+    return bodies, indices, weight
+
+
+def _check_number(owner: str, name: str, value, *, minimum: float | None = None,
+                  positive: bool = False) -> float:
+    numeric = isinstance(value, int | float | np.number) or (
+        eqx.is_array(value) and value.ndim == 0 and is_concrete(value)
+        and jnp.issubdtype(value.dtype, jnp.number))
+    if isinstance(value, bool) or not numeric:
+        raise TypeError(f"{owner}: {name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{owner}: {name} must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise ValueError(f"{owner}: {name} must be positive, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{owner}: {name} must be >= {minimum}, got {value!r}")
+    return value
+
+
+def _check_region(kind: str, bodies: str, region) -> AbstractRegion:
+    if not isinstance(region, AbstractRegion):
+        raise TypeError(
+            f"{kind}({bodies}): region must be an aerodiff region (Point, Sphere, Disk, Box, "
+            f"Cylinder), got {type(region).__name__}"
+        )
+    return region
+
+
+def _flat_box_axes(region) -> list[str]:
+    """The axes along which a concrete Box has zero size (none for other regions)."""
+    if not isinstance(region, Box) or not is_concrete(region):
+        return []
+    size = np.asarray(region.hi) - np.asarray(region.lo)
+    return [axis for axis, s in zip("xyz", size, strict=True) if s <= 0]
+
+
+class AbstractTarget(eqx.Module):
+    """What a selection of one body group must do; see the module docstring.
+
+    Attributes:
+        bodies: name of the body group in the scene (static).
+        indices: the selected bodies of the group (static), None for all of them.
+        weight: factor on every residual (static, >= 0; 0 keeps a target in reports only).
+    """
+
+    bodies: eqx.AbstractVar[str]
+    indices: eqx.AbstractVar[tuple[int, ...] | None]
+    weight: eqx.AbstractVar[float]
+
+    @property
+    @abc.abstractmethod
+    def label(self) -> str:
+        """A short description for reports and errors, e.g. 'Capture(leaves, Disk, by=4.0 s)'."""
+
+    @abc.abstractmethod
+    def residuals(self, traj: Trajectory) -> Float[Array, " R"]:
+        """The weighted residuals (m) of ``traj``: smooth, 0 when met, ~distance far away."""
+
+    @abc.abstractmethod
+    def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        """Per selected body: whether it meets the target."""
+
+    def validate(self, scene, t1: float) -> None:
+        """Check the target against ``scene`` and the simulated span (0, t1] s before tracing.
+
+        Raises:
+            ValueError: unknown body group, indices out of range, times outside the span,
+                regions that cannot hold a body; the message names the target and parameter.
+        """
+        groups = sorted(scene.bodies)
+        if self.bodies not in scene.bodies:
+            raise ValueError(
+                f"{self.label}: bodies = {self.bodies!r} is not a body group of the scene; "
+                f"the groups are {groups}"
+            )
+        if self.indices is not None:
+            n = scene.bodies[self.bodies].count
+            bad = [i for i in self.indices if i >= n]
+            if bad:
+                raise ValueError(
+                    f"{self.label}: indices {bad} are out of range for body group "
+                    f"{self.bodies!r} of {n} bodies (valid: 0 to {n - 1})"
+                )
+
+    def _span_error(self, name: str, t: float, t1: float) -> None:
+        if not 0.0 < t <= t1 * (1 + 1e-9):
+            raise ValueError(
+                f"{self.label}: {name} = {t} s is outside the simulated span (0, {t1}] s"
+            )
+
+    def _centroids(self, traj: Trajectory) -> Float[Array, "F B 3"]:
+        c = traj[self.bodies].centroids
+        if self.indices is not None:
+            c = c[:, np.asarray(self.indices)]
+        return c
+
+    def _group_text(self) -> str:
+        if self.indices is None:
+            return self.bodies
+        if len(self.indices) <= 4:
+            return f"{self.bodies}[{', '.join(map(str, self.indices))}]"
+        return f"{self.bodies}[{len(self.indices)} bodies]"
+
+
+class Keyframe(AbstractTarget):
+    """The selected bodies are inside ``region`` at ``time``.
+
+    Arguments:
+        bodies: the body group's name.
+        time: s, in the simulated span (0, t1]; need not fall on a saved frame.
+        region: a :class:`~aerodiff.Point` (with its tolerance), Sphere, Box, Cylinder or
+            Disk (flat: a body within ``HINGE_WIDTH`` of it counts as on it).
+        indices: the selected bodies of the group, None for all.
+        weight: factor on the residuals.
+
+    Residuals (B,): ``weight * goal_hinge(region.signed_distance(centroid(time)))``.
+    """
+
+    bodies: str = eqx.field(static=True)
+    time: float = eqx.field(static=True)
+    region: AbstractRegion
+    indices: tuple[int, ...] | None = eqx.field(static=True)
+    weight: float = eqx.field(static=True)
+
+    def __init__(self, bodies: str, time: float, region: AbstractRegion, *,
+                 indices: Sequence[int] | None = None, weight: float = 1.0):
+        self.bodies, self.indices, self.weight = _check_common("Keyframe", bodies, indices, weight)
+        self.time = _check_number(f"Keyframe({bodies})", "time", time)
+        self.region = _check_region("Keyframe", bodies, region)
+
+    @property
+    def label(self) -> str:
+        return (f"Keyframe({self._group_text()}, {_region_name(self.region)}, "
+                f"t={_time_text(self.time)})")
+
+    def validate(self, scene, t1: float) -> None:
+        super().validate(scene, t1)
+        self._span_error("time", self.time, t1)
+        flat = _flat_box_axes(self.region)
+        if flat:
+            raise ValueError(
+                f"{self.label}: region Box has zero size along {', '.join(flat)}, so no body "
+                "can be inside it; give it a thickness"
+            )
+
+    def _distance(self, traj):
+        return self.region.signed_distance(_at_times(traj.times, self._centroids(traj), self.time))
+
+    def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
+        d = self._distance(traj)
+        # a Disk has no inside to aim into: its residual is the plain hinge of the distance
+        return self.weight * (smooth_hinge(d) if isinstance(self.region, Disk) else goal_hinge(d))
+
+    def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        slack = HINGE_WIDTH if isinstance(self.region, Disk) else 0.0
+        return self._distance(traj) <= slack
+
+
+class Path(AbstractTarget):
+    """The selected bodies follow an animator's timed path.
+
+    Arguments:
+        bodies: the body group's name.
+        points: key points of the path in m, shape (P, 3), P >= 2.
+        times: s, shape (P,), strictly increasing, in (0, t1].
+        indices: the selected bodies of the group, None for all.
+        tolerance: m, how far from the path a body may be (> 0).
+        spline: a C1 Catmull-Rom spline through the key points instead of a polyline.
+        weight: factor on the residuals.
+
+    Each selected body follows the path on its own (not the group's mean). Residuals, each
+    ``weight * goal_hinge(|centroid - path| - tolerance)``:
+
+    - (P * B) at the key points: each body at each key time against its key point;
+    - (F * B) at every saved frame within [times[0], times[-1]] against the path at that
+      frame's time (0 at other frames), scaled by sqrt(P / n) over the n frames in the window,
+      so that the frames together weigh as much as the key points, whatever the frame rate.
+
+    Met: every key point within ``tolerance`` at its time.
+    """
+
+    bodies: str = eqx.field(static=True)
+    points: Float[Array, "P 3"]
+    times: Float[Array, " P"]
+    indices: tuple[int, ...] | None = eqx.field(static=True)
+    tolerance: float = eqx.field(static=True)
+    spline: bool = eqx.field(static=True)
+    weight: float = eqx.field(static=True)
+
+    def __init__(self, bodies: str, points, times, *, indices: Sequence[int] | None = None,
+                 tolerance: float = 0.25, spline: bool = False, weight: float = 1.0):
+        self.bodies, self.indices, self.weight = _check_common("Path", bodies, indices, weight)
+        owner = f"Path({bodies})"
+        self.points = as_float_array(f"{owner}: points", points, ("P", 3))
+        self.times = as_float_array(f"{owner}: times", times, ("P",))
+        n_points, n_times = self.points.shape[0], self.times.shape[0]
+        if n_points != n_times:
+            raise ValueError(
+                f"{owner}: points and times must have the same length, got {n_points} points "
+                f"and {n_times} times"
+            )
+        if n_points < 2:
+            raise ValueError(
+                f"{owner}: a path needs at least 2 key points, got {n_points} "
+                "(for one point use a Keyframe with a Point region)"
+            )
+        if is_concrete(self.times) and not bool(np.all(np.diff(np.asarray(self.times)) > 0)):
+            raise ValueError(
+                f"{owner}: times must be strictly increasing, got {np.asarray(self.times)!r}"
+            )
+        self.tolerance = _check_number(owner, "tolerance", tolerance, positive=True)
+        if not isinstance(spline, bool):
+            raise TypeError(f"{owner}: spline must be True or False, got {spline!r}")
+        self.spline = spline
+
+    @property
+    def label(self) -> str:
+        kind = "spline" if self.spline else "polyline"
+        if is_concrete(self.times):
+            t = np.asarray(self.times)
+            span = f"{_time_text(t[0])[:-2]}-{_time_text(t[-1])}"
+        else:
+            span = "traced times"
+        return f"Path({self._group_text()}, {self.points.shape[0]} points {kind}, {span})"
+
+    def validate(self, scene, t1: float) -> None:
+        super().validate(scene, t1)
+        if is_concrete(self.times):
+            t = np.asarray(self.times)
+            if not np.all(np.diff(t) > 0):
+                raise ValueError(f"{self.label}: times must be strictly increasing, got {t!r}")
+            for k, tk in enumerate(t):
+                self._span_error(f"times[{k}]", float(tk), t1)
+
+    def _key_distances(self, traj):
+        x = _at_times(traj.times, self._centroids(traj), self.times)  # (P, B, 3)
+        return _norm(x - self.points[:, None, :])
+
+    def residuals(self, traj: Trajectory) -> Float[Array, " R"]:
+        c = self._centroids(traj)
+        on_path = _path_at(self.times, self.points, traj.times, self.spline)
+        d_frames = _norm(c - on_path[:, None, :])  # (F, B)
+        window = (traj.times >= self.times[0]) & (traj.times <= self.times[-1])
+        scale = _frame_rms_scale(traj.times, window) * math.sqrt(self.points.shape[0])
+        r_frames = scale[:, None] * goal_hinge(d_frames - self.tolerance)
+        r_keys = goal_hinge(self._key_distances(traj) - self.tolerance)
+        return self.weight * jnp.concatenate([r_frames.ravel(), r_keys.ravel()])
+
+    def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        return jnp.all(self._key_distances(traj) <= self.tolerance, axis=0)
+
+
+class Capture(AbstractTarget):
+    """The selected bodies are caught by a bin by time ``by``.
+
+    Arguments:
+        bodies: the body group's name.
+        region: a :class:`~aerodiff.Disk` (a bin's mouth) or a volume (Sphere, Box, Cylinder,
+            Point).
+        by: the deadline in s, in (0, t1].
+        indices: the selected bodies of the group, None for all.
+        weight: factor on the residuals.
+        softness: m, the temperature tau of the soft minimum over time (> 0).
+
+    Mouth (Disk): a body is captured when its centroid crosses the disk's plane from the front
+    (+normal) side to the back within the radius at some time t <= by (frames joined by
+    straight segments; the bin below then counts as inside, whatever happens later). The
+    residual per body is ``weight * goal_hinge(softmin_s gap_s)`` over the segments s up to
+    ``by`` (the last one cut at ``by``), with
+
+        gap_s = |(max(rho(p_s) - R, 0), max(h_end, 0))| + FRONT_PENALTY * max(-h_start, 0),
+        softmin_s gap_s = -tau log sum_s exp(-gap_s / tau),
+
+    where p_s is the segment's point nearest the disk's plane (its crossing point if it
+    crosses), rho its distance from the disk's axis, R the radius and h_start, h_end the
+    heights of the segment's ends above the plane. A capturing segment has gap 0. A body in
+    front of the mouth has about its distance to the disk; one crossing from behind pays
+    for the height it rose through; one behind the plane pays for its depth (it must come
+    round to the front). So a body far away sees the gradient of its distance (spread over
+    the frames of closest approach) however far it is. The soft minimum lies below the hard
+    one by at most tau log(S), so the residual may reach 0 a little (about tau) before a body
+    is captured; ``met`` is the exact criterion.
+
+    Volume: captured when inside at ``by``; residual
+    ``weight * goal_hinge(region.signed_distance(centroid(by)))``.
+    """
+
+    bodies: str = eqx.field(static=True)
+    region: AbstractRegion
+    by: float = eqx.field(static=True)
+    indices: tuple[int, ...] | None = eqx.field(static=True)
+    weight: float = eqx.field(static=True)
+    softness: float = eqx.field(static=True)
+
+    def __init__(self, bodies: str, region: AbstractRegion, by: float, *,
+                 indices: Sequence[int] | None = None, weight: float = 1.0,
+                 softness: float = 0.01):
+        self.bodies, self.indices, self.weight = _check_common("Capture", bodies, indices, weight)
+        self.region = _check_region("Capture", bodies, region)
+        self.by = _check_number(f"Capture({bodies})", "by", by)
+        self.softness = _check_number(f"Capture({bodies})", "softness", softness, positive=True)
+
+    @property
+    def label(self) -> str:
+        region = _region_name(self.region)
+        return f"Capture({self._group_text()}, {region}, by={_time_text(self.by)})"
+
+    def validate(self, scene, t1: float) -> None:
+        super().validate(scene, t1)
+        self._span_error("by", self.by, t1)
+        flat = _flat_box_axes(self.region)
+        if flat:
+            raise ValueError(
+                f"{self.label}: region Box has zero size along {', '.join(flat)}, so no body "
+                "can be inside it; give it a thickness, or use a Disk for a mouth"
+            )
+
+    def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
+        c = self._centroids(traj)
+        if not isinstance(self.region, Disk):
+            x = _at_times(traj.times, c, self.by)
+            return self.weight * goal_hinge(self.region.signed_distance(x))
+        a, b, valid = _segments_to(traj.times, c, self.by)
+        disk = self.region
+        ha, hb, p = _plane_crossing(disk, a, b)
+        # How far the segment is from a capturing one: its point nearest the plane must be
+        # within the radius, its end on or behind the plane and its start in front of it.
+        excess = jnp.stack([jnp.maximum(disk.radial_distance(p) - disk.radius, 0.0),
+                            jnp.maximum(hb, 0.0)], -1)
+        gap = _norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)  # (S, B)
+        tau = self.softness
+        # Segments after the deadline drop out; a finite stand-in keeps the gradient clean.
+        z = jnp.where(valid[:, None], -gap / tau, -1e30)
+        soft_min = -tau * jax.nn.logsumexp(z, axis=0)
+        return self.weight * goal_hinge(soft_min)
+
+    def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        c = self._centroids(traj)
+        if not isinstance(self.region, Disk):
+            return self.region.contains(_at_times(traj.times, c, self.by))
+        a, b, valid = _segments_to(traj.times, c, self.by)
+        crossed = _crossed_disk(self.region, a, b, front_to_back=True)
+        return jnp.any(crossed & valid[:, None], axis=0)
+
+
+class Avoid(AbstractTarget):
+    """The selected bodies stay out of ``region`` for the whole simulated time.
+
+    Arguments:
+        bodies: the body group's name.
+        region: any region (an obstacle, a slide, a bin's wall); a region without volume (a
+            Disk, a flat Box) needs ``margin`` > 0.
+        indices: the selected bodies of the group, None for all.
+        margin: m, the clearance the residual asks for (>= 0).
+        weight: factor on the residuals.
+
+    Residuals (F * B): ``weight * smooth_hinge(margin - signed_distance) / sqrt(F)`` at every
+    saved frame (their squared sum is the mean over frames). Met: no frame inside the region
+    (a Disk: no segment between frames through it either). Frames are checked, not the
+    motion between them: a body fast enough to jump a thin region between two frames is not
+    seen (save frames more often).
+    """
+
+    bodies: str = eqx.field(static=True)
+    region: AbstractRegion
+    indices: tuple[int, ...] | None = eqx.field(static=True)
+    margin: float = eqx.field(static=True)
+    weight: float = eqx.field(static=True)
+
+    def __init__(self, bodies: str, region: AbstractRegion, *,
+                 indices: Sequence[int] | None = None, margin: float = 0.0,
+                 weight: float = 1.0):
+        self.bodies, self.indices, self.weight = _check_common("Avoid", bodies, indices, weight)
+        self.region = _check_region("Avoid", bodies, region)
+        self.margin = _check_number(f"Avoid({bodies})", "margin", margin, minimum=0.0)
+
+    @property
+    def label(self) -> str:
+        margin = f", margin={self.margin} m" if self.margin else ""
+        return f"Avoid({self._group_text()}, {_region_name(self.region)}{margin})"
+
+    def validate(self, scene, t1: float) -> None:
+        super().validate(scene, t1)
+        flat = isinstance(self.region, Disk) or bool(_flat_box_axes(self.region))
+        if flat and self.margin <= 0:
+            raise ValueError(
+                f"{self.label}: region {_region_name(self.region)} has no volume, so margin "
+                "= 0 gives no residual; set margin > 0 (the clearance to keep, m)"
+            )
+
+    def residuals(self, traj: Trajectory) -> Float[Array, " R"]:
+        sd = self.region.signed_distance(self._centroids(traj))  # (F, B)
+        scale = _frame_rms_scale(traj.times)
+        return self.weight * (scale[:, None] * smooth_hinge(self.margin - sd)).ravel()
+
+    def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        c = self._centroids(traj)
+        inside = jnp.any(self.region.contains(c), axis=0)
+        if isinstance(self.region, Disk):
+            a, b, _ = _segments_to(traj.times, c, None)
+            inside = inside | jnp.any(_crossed_disk(self.region, a, b, front_to_back=False), 0)
+        return ~inside
+
+
+def residual_vector(targets: Sequence[AbstractTarget], traj: Trajectory) -> Float[Array, " R"]:
+    """All targets' weighted residuals, concatenated in order (m)."""
+    targets = _check_targets(targets)
+    if not targets:
+        return jnp.zeros((0,), traj.times.dtype)
+    return jnp.concatenate([t.residuals(traj) for t in targets])
+
+
+def report(targets: Sequence[AbstractTarget], traj: Trajectory) -> list[dict]:
+    """Per target: ``{"target": label, "bodies": group, "met": n, "total": B, "fraction": n/B}``
+    (needs a concrete trajectory)."""
+    targets = _check_targets(targets)
+    rows = []
+    for t, met in zip(targets, _met_all(targets, traj), strict=True):
+        met = np.asarray(met)
+        n, total = int(met.sum()), int(met.size)
+        rows.append({"target": t.label, "bodies": t.bodies, "met": n, "total": total,
+                     "fraction": n / total if total else 0.0})
+    return rows
+
+
+@eqx.filter_jit
+def _met_all(targets, traj):
+    # One compiled evaluation (the many small ops of the criteria are slow op by op).
+    return [t.met(traj) for t in targets]
+
+
+def _check_targets(targets) -> list[AbstractTarget]:
+    if isinstance(targets, AbstractTarget):
+        targets = [targets]
+    targets = list(targets)
+    for k, t in enumerate(targets):
+        if not isinstance(t, AbstractTarget):
+            raise TypeError(
+                f"targets[{k}] must be a target (Keyframe, Path, Capture, Avoid), "
+                f"got {type(t).__name__}"
+            )
+    return targets

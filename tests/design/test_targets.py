@@ -1,0 +1,428 @@
+"""Design targets against closed forms: distances outside regions, path residuals, mouth
+capture from the front only, avoidance, reports, gradients, bad input, and one real run."""
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import aerodiff as ad
+from aerodiff.design.targets import (
+    HINGE_WIDTH,
+    Avoid,
+    Capture,
+    Keyframe,
+    Path,
+    report,
+    residual_vector,
+    smooth_hinge,
+)
+from aerodiff.sim import RESULTS, BodyTrajectory, Trajectory
+
+W = HINGE_WIDTH
+MOUTH = ad.Disk(centre=[0.0, 0.0, 0.0], normal=[0.0, 0.0, 1.0], radius=0.3)
+
+
+def traj(times, centroids, name="leaves"):
+    """A hand-made trajectory: centroids (F, B, 3) at times (F,), one body group."""
+    c = jnp.asarray(centroids, dtype=jnp.result_type(float))
+    bt = BodyTrajectory(positions=c, velocities=jnp.zeros_like(c), centroids=c)
+    t = jnp.asarray(times, dtype=c.dtype)
+    return Trajectory(t, {name: bt}, jnp.ones(t.shape, bool), RESULTS.successful)
+
+
+@eqx.filter_jit
+def _evaluate(target, tr):
+    return target.residuals(tr), target.met(tr)
+
+
+def res(target, tr):
+    """The target's residuals (compiled: one compile per kind of target, shared)."""
+    return np.asarray(_evaluate(target, tr)[0])
+
+
+def met(target, tr):
+    return np.asarray(_evaluate(target, tr)[1])
+
+
+def goal(s):
+    """Reference of targets.goal_hinge: the hinge of s + W (goals aim W inside)."""
+    return hinge(np.asarray(s) + W)
+
+
+def hinge(s):
+    """The smooth hinge's closed form (numpy)."""
+    s = np.asarray(s, float)
+    return np.where(s <= 0, 0.0, np.where(s < W, s * s / (2 * W), s - W / 2))
+
+
+def line(p0, p1, times, t0, t1):
+    """Positions (F, 3) moving uniformly from p0 at t0 to p1 at t1."""
+    u = (np.asarray(times) - t0) / (t1 - t0)
+    return np.asarray(p0, float) + u[:, None] * (np.subtract(p1, p0))
+
+
+# --- the hinge ---------------------------------------------------------------------------------
+def test_smooth_hinge_closed_form_and_c1():
+    s = np.array([-1.0, 0.0, W / 2, W, 1.0])
+    np.testing.assert_allclose(smooth_hinge(s), [0, 0, W / 8, W / 2, 1 - W / 2], rtol=1e-6)
+    slope = jax.vmap(jax.grad(smooth_hinge))
+    np.testing.assert_allclose(slope(jnp.array([-1.0, 0.0, W / 2, W * (1 - 1e-4), W, 1.0])),
+                               [0, 0, 0.5, 1, 1, 1], atol=1e-3)
+
+
+# --- Keyframe: signed distances of every region ------------------------------------------------
+REGIONS = [
+    # region, a point outside, its distance, a point inside
+    (ad.Point([0.0, 0.0, 0.0], tolerance=0.1), [1.0, 0.0, 0.0], 0.9, [0.05, 0.0, 0.0]),
+    (ad.Sphere([1.0, 1.0, 1.0], 0.5), [1.0, 1.0, 3.0], 1.5, [1.2, 1.0, 1.0]),
+    (ad.Box([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]), [3.0, 4.0, 0.0], math.sqrt(13), [0.9, 0, 0]),
+    (ad.Cylinder([0.0, 0.0, 0.0], [0.0, 0.0, 2.0], 0.5), [3.0, 4.0, 1.0], 4.5, [0.2, 0, 1.9]),
+    (ad.Cylinder([0.0, 0.0, 0.0], [0.0, 0.0, 2.0], 0.5), [0.0, 0.0, 5.0], 3.0, [0, 0, 0.1]),
+    (ad.Disk([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 1.0), [3.0, 0.0, 4.0], math.sqrt(20), [0.5, 0, 0]),
+]
+
+
+@pytest.mark.parametrize(("region", "outside", "distance", "inside"), REGIONS,
+                         ids=["point", "sphere", "box", "cylinder-side", "cylinder-end", "disk"])
+def test_keyframe_distance_between_frames(region, outside, distance, inside):
+    # Frames at 0 and 2 s: at t = 0.5 s the bodies are a quarter of the way, exactly at the
+    # chosen points (no frame there: interpolated).
+    d = np.array([0.2, -0.1, 0.3])
+    target = np.array([outside, inside])
+    c = np.stack([target - d, target + 3 * d])
+    k = Keyframe("leaves", 0.5, region)
+    tr = traj([0.0, 2.0], c)
+    # goals aim HINGE_WIDTH inside (+W/2 far away); a flat Disk has no inside (-W/2)
+    offset = -W / 2 if isinstance(region, ad.Disk) else W / 2
+    np.testing.assert_allclose(res(k, tr), [distance + offset, 0.0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(met(k, tr), [False, True])
+
+
+def test_keyframe_indices_and_weight():
+    c = np.array([[[0.0, 0, 2], [0.0, 0, 3], [0.0, 0, 5]]] * 2)
+    k = Keyframe("leaves", 1.0, ad.Sphere([0.0, 0, 0], 1.0), indices=(2, 0), weight=3.0)
+    tr = traj([0.0, 1.0], c)
+    np.testing.assert_allclose(res(k, tr), 3.0 * np.array([4 + W / 2, 1 + W / 2]), rtol=1e-6)
+    assert met(k, tr).shape == (2,)
+    assert k.label == "Keyframe(leaves[2, 0], Sphere, t=1.0 s)"
+
+
+# --- Path ------------------------------------------------------------------------------------
+def test_polyline_path_per_body_with_tolerance():
+    pts = np.array([[0.0, 0, 0], [2.0, 0, 0], [2.0, 2, 0]])
+    times = np.arange(9) * 0.5  # 0 .. 4 s; the path spans 1 .. 3 s (5 frames)
+    on = np.array([line(pts[0], pts[1], [t], 1, 2)[0] if t <= 2 else
+                   line(pts[1], pts[2], [t], 2, 3)[0] for t in times])
+    far = (times < 1) | (times > 3)
+    on[far] = [10.0, 10.0, 10.0]  # outside the path's window: not counted
+    up = np.array([0.0, 0.0, 1.0])
+    c = np.stack([on, on + 0.5 * up, on + 0.2 * up], 1)
+    p = Path("leaves", pts, [1.0, 2.0, 3.0], tolerance=0.25)
+    tr = traj(times, c)
+    r = np.asarray(res(p, tr))
+    assert r.shape == (9 * 3 + 3 * 3,)
+    frames, keys = r[:27].reshape(9, 3), r[27:].reshape(3, 3)
+    expect = np.zeros((9, 3))
+    expect[~far, 1] = goal(0.25) * math.sqrt(3 / 5)
+    np.testing.assert_allclose(frames, expect, atol=1e-6)
+    np.testing.assert_allclose(keys, np.tile([0.0, goal(0.25), 0.0], (3, 1)), atol=1e-6)
+    np.testing.assert_array_equal(met(p, tr), [True, False, True])
+
+
+def test_spline_path_is_catmull_rom():
+    # Key points at 1, 2, 3, 4 s; frames at the key times and at 2.5 s. Catmull-Rom at the
+    # middle of the second segment: (p1 + p2)/2 + h (m1 - m2)/8 with m1 = (p2 - p0)/2,
+    # m2 = (p3 - p1)/2 (h = 1 s): (1.125, 0.5, 0).
+    pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 1, 0], [0.0, 1, 0]])
+    times = np.array([1.0, 2.0, 2.5, 3.0, 4.0])
+    spline_mid, polyline_mid = np.array([1.125, 0.5, 0.0]), np.array([1.0, 0.5, 0.0])
+    base = np.stack([pts[0], pts[1], spline_mid, pts[2], pts[3]])
+    c = np.stack([base, base], 1)
+    c[2, 1] = polyline_mid
+    tr = traj(times, c)
+    expected_mid = goal(0.125 - 0.01) * math.sqrt(4 / 5)
+    for spline, off_path in ((True, 1), (False, 0)):
+        p = Path("leaves", pts, [1.0, 2.0, 3.0, 4.0], tolerance=0.01, spline=spline)
+        frames = np.asarray(res(p, tr))[:10].reshape(5, 2)
+        expect = np.zeros((5, 2))
+        expect[2, off_path] = expected_mid
+        np.testing.assert_allclose(frames, expect, atol=1e-6)
+        np.testing.assert_array_equal(met(p, tr), [True, True])  # key points are hit
+
+
+# --- Capture through a mouth -------------------------------------------------------------------
+TIMES = np.arange(5) * 0.5  # 0 .. 2 s
+
+
+def test_capture_from_front_only_and_within_radius():
+    down = line([0.1, 0.0, 1.0], [0.1, 0.0, -1.0], TIMES, 0, 2)  # front to back through it
+    up = line([0.1, 0.0, -1.0], [0.1, 0.0, 1.0], TIMES, 0, 2)  # from behind
+    beside = line([1.0, 0.0, 1.0], [1.0, 0.0, -1.0], TIMES, 0, 2)  # through the plane at 1 m
+    tr = traj(TIMES, np.stack([down, up, beside], 1))
+    cap = Capture("leaves", MOUTH, by=2.0, softness=1e-4)
+    np.testing.assert_array_equal(met(cap, tr), [True, False, False])
+    # From behind: the segments on either side of the crossing rise 0.5 m (gap 0.5);
+    # beside: 0.7 m outside the rim. Soft minimum of two equal gaps: gap - tau log 2.
+    np.testing.assert_allclose(
+        res(cap, tr), [goal(gap - 1e-4 * math.log(2)) for gap in (0.0, 0.5, 0.7)],
+        atol=2e-6)
+
+
+def test_capture_deadline_between_frames():
+    # z = 0.75 - t crosses the mouth at t = 0.75 s, between the frames at 0 and 1 s.
+    times = np.array([0.0, 1.0, 2.0])
+    tr = traj(times, line([0.0, 0.1, 0.75], [0.0, 0.1, -1.25], times, 0, 2)[:, None])
+    assert bool(met(Capture("leaves", MOUTH, by=0.8), tr)[0])
+    early = Capture("leaves", MOUTH, by=0.7)
+    assert not bool(met(early, tr)[0])
+    # Only the first segment counts, cut at 0.7 s where the body is still 5 cm in front.
+    np.testing.assert_allclose(res(early, tr), [goal(0.05)], rtol=1e-5)
+    assert early.label == "Capture(leaves, Disk, by=0.7 s)"
+
+
+def test_capture_slope_far_away():
+    # Bodies resting far from the mouth: the residual is their distance (in front) or their
+    # depth (behind the plane), so moving a body as a whole changes it at unit rate.
+    cases = [
+        ([0.0, 0.0, 5.0], [0.0, 0.0, 1.0], 5.0),
+        ([4.0, 3.0, 2.0], np.array([0.8 * 4.7, 0.6 * 4.7, 2.0]) / math.hypot(4.7, 2.0),
+         math.hypot(4.7, 2.0)),
+        ([0.0, 0.0, -3.0], [0.0, 0.0, -1.0], 3.0),
+    ]
+    cap = Capture("leaves", MOUTH, by=2.0)
+    value_and_grad = jax.jit(jax.value_and_grad(lambda cc: cap.residuals(traj(TIMES, cc))[0]))
+    for x, slope, gap in cases:
+        c = np.tile(np.asarray(x, float), (5, 1, 1))
+        r, g = value_and_grad(jnp.asarray(c))
+        # 4 equal segments: soft minimum = gap - tau log 4
+        np.testing.assert_allclose(r, gap - cap.softness * math.log(4) + W / 2, rtol=1e-5)
+        np.testing.assert_allclose(jnp.sum(g, axis=(0, 1)), slope, atol=1e-5)
+
+
+def test_capture_volume_inside_at_deadline():
+    box = ad.Box([-0.5, -0.5, 0.0], [0.5, 0.5, 1.0])
+    stays = line([0.0, 0.0, 3.0], [0.0, 0.0, 0.5], TIMES, 0, 2)
+    leaves = line([0.0, 0.0, 0.5], [0.0, 0.0, 3.0], TIMES, 0, 2)
+    tr = traj(TIMES, np.stack([stays, leaves], 1))
+    cap = Capture("leaves", box, by=2.0)
+    np.testing.assert_array_equal(met(cap, tr), [True, False])
+    np.testing.assert_allclose(res(cap, tr), [0.0, goal(2.0)], rtol=1e-5)
+    # at 1.5 s the first body is at z = 1.125: 0.125 m above the box
+    np.testing.assert_allclose(res(Capture("leaves", box, by=1.5), tr)[0], goal(0.125),
+                               rtol=1e-5)
+
+
+def test_capture_gradient_matches_finite_differences(x64):
+    # A curved flight past and through the mouth's plane, outside the rim, in float64.
+    key = jax.random.key(3)
+    times = np.linspace(0.0, 1.0, 7)
+    base = np.stack([0.6 - 0.4 * times, 0.2 * times ** 2, 0.9 - 1.6 * times], -1)
+    c = jnp.asarray(base[:, None] + 0.05 * np.asarray(jax.random.normal(key, (7, 2, 3))))
+    cap = Capture("leaves", MOUTH, by=0.9, softness=0.05)
+
+    @jax.jit
+    def loss(cc):
+        return jnp.sum(cap.residuals(traj(times, cc)) ** 2)
+
+    g = jax.grad(loss)(c)
+    eps = 1e-6
+    flat = np.asarray(c).ravel()
+    g_fd = np.zeros_like(flat)
+    for i in range(flat.size):
+        e = np.zeros_like(flat)
+        e[i] = eps
+        g_fd[i] = (loss(jnp.asarray((flat + e).reshape(c.shape)))
+                   - loss(jnp.asarray((flat - e).reshape(c.shape)))) / (2 * eps)
+    assert np.sum(np.abs(g_fd) > 1e-3) >= 4  # several frames matter
+    assert np.max(np.abs(np.asarray(g).ravel() - g_fd)) / np.max(np.abs(g_fd)) < 1e-6
+
+
+# --- Avoid -----------------------------------------------------------------------------------
+def test_avoid_box_per_frame():
+    box = ad.Box([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0])
+    times = np.arange(7) * 0.5
+    x = np.arange(7) - 3.0  # -3 .. 3 m along x
+    through = np.stack([x, 0 * x, 0 * x], -1)
+    beside = np.stack([x, 0 * x + 1.2, 0 * x], -1)
+    tr = traj(times, np.stack([through, beside], 1))
+    av = Avoid("leaves", box, margin=0.5)
+    # through: signed distances 2, 1, 0, -1, 0, 1, 2; beside: 0.2 over the box, more off it
+    sd = np.array([[2, 1, 0, -1, 0, 1, 2], [np.hypot(2, 0.2), np.hypot(1, 0.2), 0.2, 0.2, 0.2,
+                                            np.hypot(1, 0.2), np.hypot(2, 0.2)]]).T
+    np.testing.assert_allclose(np.asarray(res(av, tr)).reshape(7, 2),
+                               hinge(0.5 - sd) / math.sqrt(7), atol=1e-6)
+    np.testing.assert_array_equal(met(av, tr), [False, True])
+    assert av.label == "Avoid(leaves, Box, margin=0.5 m)"
+
+
+def test_avoid_disk_counts_crossings_between_frames():
+    times = np.array([0.0, 1.0])
+    c = np.array([[[0.0, 0.0, 0.5], [2.0, 0.0, 0.5]], [[0.0, 0.0, -0.5], [2.0, 0.0, -0.5]]])
+    av = Avoid("leaves", MOUTH, margin=0.1)
+    tr = traj(times, c)
+    np.testing.assert_array_equal(met(av, tr), [False, True])
+    np.testing.assert_allclose(res(av, tr), np.zeros(4), atol=1e-7)  # frames are clear
+
+
+# --- gradients are finite everywhere --------------------------------------------------------
+def test_finite_gradients_on_boundaries_and_centres():
+    times = np.array([0.0, 1.0, 2.0])
+    box = ad.Box([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0])
+    sphere = ad.Sphere([0.0, 0.0, 0.0], 1.0)
+    cyl = ad.Cylinder([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.5)
+    points = np.array([
+        [0.0, 0.0, 0.0],  # sphere/box centre, cylinder axis end, disk centre
+        [1.0, 0.0, 0.0],  # sphere surface, box face
+        [1.0, 1.0, 1.0],  # box corner
+        [0.0, 0.0, 0.5],  # cylinder axis
+        [0.3, 0.0, 0.0],  # the mouth's rim
+    ])
+    c = np.stack([points, points, points])
+    c[0, :, 2] += 1.0  # every body falls through the mouth's plane, the first at its centre
+    c[2, :, 2] -= 1.0
+    targets = [
+        Keyframe("leaves", 1.0, sphere), Keyframe("leaves", 1.0, box),
+        Keyframe("leaves", 1.0, cyl), Keyframe("leaves", 1.0, ad.Point([0.0, 0, 0], 0.1)),
+        Keyframe("leaves", 1.0, MOUTH), Capture("leaves", MOUTH, by=2.0),
+        Capture("leaves", MOUTH, by=1.0), Capture("leaves", box, by=1.0),
+        Avoid("leaves", box), Avoid("leaves", MOUTH, margin=0.1),
+        Path("leaves", points[:2], [1.0, 2.0], spline=True),
+    ]
+    jac = jax.jit(jax.jacrev(lambda cc: [t.residuals(traj(times, cc)) for t in targets]))
+    for t, g in zip(targets, jac(jnp.asarray(c)), strict=True):
+        assert bool(jnp.all(jnp.isfinite(g))), t.label
+        assert g.shape[-3:] == c.shape
+    assert bool(met(Capture("leaves", MOUTH, by=2.0), traj(times, c))[0])
+
+
+# --- reports and the residual vector ---------------------------------------------------------
+def test_report_and_residual_vector():
+    down = line([0.1, 0.0, 1.0], [0.1, 0.0, -1.0], TIMES, 0, 2)
+    beside = line([1.0, 0.0, 1.0], [1.0, 0.0, -1.0], TIMES, 0, 2)
+    tr = traj(TIMES, np.stack([down, beside, down], 1))
+    cap = Capture("leaves", MOUTH, by=2.0)
+    key = Keyframe("leaves", 2.0, ad.Sphere([1.0, 0.0, -1.0], 0.1), indices=[1], weight=2.0)
+    rows = report([cap, key], tr)
+    assert rows == [
+        {"target": "Capture(leaves, Disk, by=2.0 s)", "bodies": "leaves", "met": 2, "total": 3,
+         "fraction": 2 / 3},
+        {"target": "Keyframe(leaves[1], Sphere, t=2.0 s)", "bodies": "leaves", "met": 1,
+         "total": 1, "fraction": 1.0},
+    ]
+    r = eqx.filter_jit(residual_vector)([cap, key], tr)
+    assert r.shape == (4,)
+    np.testing.assert_allclose(r, jnp.concatenate([res(cap, tr), res(key, tr)]))
+    with pytest.raises(TypeError, match=r"targets\[1\]"):
+        residual_vector([cap, "capture"], tr)
+
+
+# --- bad input -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def scene():
+    x = np.zeros((5, 3))
+    return ad.Scene(ad.Flow(wind=ad.Uniform([1.0, 0.0, 0.0])),
+                    {"leaves": ad.Particles(x), "dust": ad.Particles(x[:2])})
+
+
+@pytest.mark.parametrize(("target", "match"), [
+    (Keyframe("leafs", 1.0, MOUTH), r"Keyframe\(leafs.*bodies = 'leafs'.*\['dust', 'leaves'\]"),
+    (Capture("dust", MOUTH, 1.0, indices=[0, 2]),
+     r"Capture\(dust\[0, 2\].*indices \[2\] are out of range.*2 bodies"),
+    (Keyframe("leaves", 0.0, MOUTH), r"Keyframe\(leaves.*time = 0.0 s is outside.*\(0, 2.0\]"),
+    (Keyframe("leaves", 2.5, MOUTH), r"time = 2.5 s is outside"),
+    (Capture("leaves", MOUTH, by=3.0), r"Capture\(leaves, Disk, by=3.0 s\): by = 3.0 s"),
+    (Capture("leaves", MOUTH, by=-1.0), r"by = -1.0 s is outside"),
+    (Path("leaves", [[0.0, 0, 0], [1.0, 0, 0]], [1.0, 2.5]), r"Path\(leaves.*times\[1\] = 2.5"),
+    (Keyframe("leaves", 1.0, ad.Box([0.0, 0, 0], [1.0, 1, 0])), r"Box has zero size along z"),
+    (Avoid("leaves", MOUTH), r"Avoid\(leaves, Disk\): region Disk has no volume.*margin"),
+])
+def test_validate_refuses(scene, target, match):
+    with pytest.raises(ValueError, match=match):
+        target.validate(scene, 2.0)
+
+
+def test_validate_accepts(scene):
+    for t in (Keyframe("leaves", 2.0, MOUTH), Capture("dust", MOUTH, 0.5, indices=[1]),
+              Path("leaves", [[0.0, 0, 0], [1.0, 0, 0]], [0.5, 2.0]),
+              Avoid("leaves", MOUTH, margin=0.1)):
+        t.validate(scene, 2.0)
+
+
+@pytest.mark.parametrize(("make", "error", "match"), [
+    (lambda: Path("leaves", [[0.0, 0, 0], [1.0, 0, 0]], [2.0, 1.0]), ValueError,
+     r"Path\(leaves\): times must be strictly increasing"),
+    (lambda: Path("leaves", [[0.0, 0, 0], [1.0, 0, 0]], [1.0, 2.0, 3.0]), ValueError,
+     r"2 points and 3 times"),
+    (lambda: Path("leaves", [0.0, 0, 0], [1.0]), ValueError, r"points must have shape \(P, 3\)"),
+    (lambda: Path("leaves", [[0.0, 0, 0]], [1.0]), ValueError, r"at least 2 key points"),
+    (lambda: Path("leaves", [[0.0, 0, 0], [1.0, 0, 0]], [1.0, 2.0], tolerance=0.0), ValueError,
+     r"tolerance must be positive"),
+    (lambda: Capture("leaves", MOUTH, 1.0, softness=0.0), ValueError, r"softness"),
+    (lambda: Keyframe("leaves", 1.0, MOUTH, weight=-1.0), ValueError, r"weight must be >= 0"),
+    (lambda: Keyframe("leaves", 1.0, MOUTH, indices=[-1]), ValueError, r"non-negative"),
+    (lambda: Keyframe("leaves", 1.0, MOUTH, indices=[1, 1]), ValueError, r"duplicates"),
+    (lambda: Keyframe("leaves", 1.0, MOUTH, indices=[0.5]), TypeError, r"integers"),
+    (lambda: Keyframe("leaves", 1.0, MOUTH, indices=[]), ValueError, r"empty"),
+    (lambda: Keyframe("leaves", 1.0, [0.0, 0, 0]), TypeError, r"region must be"),
+    (lambda: Keyframe(3, 1.0, MOUTH), TypeError, r"bodies must be the name"),
+    (lambda: Keyframe("leaves", "soon", MOUTH), TypeError, r"time must be a number"),
+    (lambda: Avoid("leaves", MOUTH, margin=-0.1), ValueError, r"margin must be >= 0"),
+    (lambda: Capture("leaves", ad.Sphere([0.0, 0, 0], 0.0), 1.0), ValueError,
+     r"Sphere.radius must be positive"),
+    (lambda: Capture("leaves", ad.Disk([0.0, 0, 0], [0, 0, 1.0], 0.0), 1.0), ValueError,
+     r"Disk.radius must be positive"),
+])
+def test_constructors_refuse(make, error, match):
+    with pytest.raises(error, match=match):
+        make()
+
+
+# --- a real simulation -------------------------------------------------------------------------
+K, U, Z0, ZM, T1, DT = 2.0, -2.0, 1.5, 0.8, 0.6, 0.005  # drag rate 1/s, down-wind m/s, heights m
+X_START = np.array([0.0, 0.1, -0.2, 0.5, -0.8])
+
+
+def _fall_scene(wind_x):
+    x0 = np.stack([X_START, np.zeros(5), np.full(5, Z0)], -1)
+    flow = ad.Flow(wind=ad.Uniform(jnp.stack([wind_x, 0.0, U])))
+    return ad.Scene(flow, {"dust": ad.Particles(x0, mass=1e-3, drag=K * 1e-3)})
+
+
+def _crossing_time():
+    # z(t) = z0 + w t - (w / k)(1 - exp(-k t)), w = u + g / k (drag toward the wind, from rest)
+    w = U - 9.81 / K
+    lo, hi = 0.0, T1
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        z = Z0 + w * mid - (w / K) * (1 - math.exp(-K * mid))
+        lo, hi = (mid, hi) if z > ZM else (lo, mid)
+    return lo
+
+
+def test_simulated_particles_fall_into_the_mouth():
+    mouth = ad.Disk([0.0, 0.0, ZM], [0.0, 0.0, 1.0], 0.3)
+    tc = _crossing_time()
+    scene = _fall_scene(jnp.asarray(0.0))
+    late, early = Capture("dust", mouth, by=tc + 0.03), Capture("dust", mouth, by=tc - 0.03)
+    for t in (late, early):
+        t.validate(scene, T1)
+    # A side wind u_x carries a particle by u_x (t - (1 - exp(-k t)) / k) by time t: the
+    # residual of the two outside the rim changes at that rate (sign: away from the axis).
+    sharp = Capture("dust", mouth, by=T1, indices=[3, 4], softness=1e-3)
+
+    def residual(wind_x):
+        tr = ad.simulate(_fall_scene(wind_x), T1, DT, save_every=2)
+        return sharp.residuals(tr), tr
+
+    # one compiled simulation gives the trajectory, the residuals and their derivative
+    slope, tr = jax.jacrev(residual, has_aux=True)(jnp.asarray(0.0))
+    np.testing.assert_array_equal(met(late, tr), [True, True, True, False, False])
+    np.testing.assert_array_equal(met(early, tr), [False] * 5)
+    assert report([late], tr)[0]["fraction"] == pytest.approx(0.6)
+    np.testing.assert_allclose(res(sharp, tr), np.abs(X_START[3:]) - 0.3 + W / 2, rtol=0.02)
+    drift = tc - (1 - math.exp(-K * tc)) / K
+    np.testing.assert_allclose(slope, [drift, -drift], rtol=0.05)
