@@ -7,6 +7,17 @@ from .body import Ground as Ground
 from .body import Leaves as Leaves
 from .body import Particles as Particles
 from .body import leaf_template as leaf_template
+from .design import AbstractTarget as AbstractTarget
+from .design import Avoid as Avoid
+from .design import Capture as Capture
+from .design import DesignResult as DesignResult
+from .design import FreeParameters as FreeParameters
+from .design import Keyframe as Keyframe
+from .design import Outcome as Outcome
+from .design import Path as Path
+from .design import free as free
+from .design import report as report
+from .design import solve as solve
 from .flow import AbstractPrimitive as AbstractPrimitive
 from .flow import Flow as Flow
 from .flow import LineDoublet as LineDoublet
