@@ -46,3 +46,7 @@ try:
     __version__ = importlib.metadata.version("aerodiff")
 except importlib.metadata.PackageNotFoundError:  # running from a source tree
     __version__ = "0+unknown"
+
+from . import io as io
+from . import plot as plot
+from . import scenes as scenes

@@ -2,6 +2,12 @@
 
 ``aerodiff demo [NAME]`` simulates a built-in scene (:mod:`aerodiff.scenes`) and writes a
 picture of the bodies' paths (``trajectories.png``) and a summary (``summary.json``).
+
+``aerodiff solve scene.toml --out DIR`` solves the design problem of a scene file
+(:mod:`aerodiff.io`) and writes the solved scene (``solved.toml``), a report
+(``report.json``) and the paths before and after (``trajectories.png``). Exit status: 0 when
+the solve converged or met every target, 3 when it did not (interrupted, stalled, out of
+steps: the best design is written all the same), 2 for bad arguments or a bad scene file.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from . import scenes
 # (inverse design); until then it is the forward leaves demo.
 DEFAULT_DEMO = "leaves"
 LIFT_HEIGHT = 0.5  # m above the ground: a leaf that rose above it counts as lifted
+EXIT_NOT_SOLVED = 3  # `aerodiff solve`: the files are written, but the solve did not succeed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
             )
     except SystemExit as e:  # argparse's errors and --help: give the status back to the caller
         return e.code if isinstance(e.code, int) else int(e.code is not None)
-    # one command so far; issue 3 adds `aerodiff solve scene.toml`
+    if args.command == "solve":
+        return solve(args.scene, out=args.out, max_steps=args.max_steps, quiet=args.quiet)
     if args.list:
         return _list_scenes()
     return demo(args.name, out=args.out, small=args.small, seed=args.seed)
@@ -68,6 +76,20 @@ def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
     demo_parser.add_argument("--seed", type=int, default=0, metavar="N",
                              help="random seed of the scene's bodies (default 0)")
     demo_parser.add_argument("--list", action="store_true", help="list the built-in scenes")
+    solve_parser = commands.add_parser(
+        "solve", help="solve a scene file's design problem; write the solved scene and a report",
+        description="Solve the design problem of a TOML scene file (see aerodiff.io); write "
+        "solved.toml, report.json and trajectories.png (before and after) into DIR. Exit "
+        f"status 0: solved; {EXIT_NOT_SOLVED}: not solved (the best design is written); "
+        "2: bad arguments or scene file.",
+    )
+    solve_parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="the scene file")
+    solve_parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                              help="output folder (default ./aerodiff-out/SCENE)")
+    solve_parser.add_argument("--max-steps", type=int, default=None, metavar="N",
+                              help="solver iterations at most (default: the file's [solve])")
+    solve_parser.add_argument("--quiet", action="store_true",
+                              help="no progress, only the outcome")
     return parser, demo_parser
 
 
@@ -145,6 +167,180 @@ def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool
     summary_path.write_text(_json(summary) + "\n")
     _say("done." if ok else "the simulation did not succeed: see summary.json")
     return 0 if ok else 1
+
+
+def _fail(message: str) -> int:
+    print(f"aerodiff solve: error: {message}", file=sys.stderr, flush=True)
+    return 2
+
+
+def solve(scene_file: Path | str, *, out: Path | str | None = None,
+          max_steps: int | None = None, quiet: bool = False) -> int:
+    """Solve the design problem of the scene file ``scene_file`` (:mod:`aerodiff.io`).
+
+    Writes ``solved.toml`` (the solved scene, loadable), ``report.json`` (targets met before
+    and after and on held-out bodies, the outcome, statistics, parameters before and after,
+    the loss history) and ``trajectories.png`` (before and after) into ``out`` (default
+    ``./aerodiff-out/<file name without .toml>``). An interrupted or failed solve still
+    writes its best design.
+
+    Returns:
+        0 when the solve converged or met every target; :data:`EXIT_NOT_SOLVED` (3) when it
+        did not; 2 for a bad scene file or a design that cannot be simulated (nothing
+        written).
+    """
+    from . import __version__, io
+    from .sim import SimulationError
+
+    scene_file = Path(scene_file)
+    out = Path("aerodiff-out") / scene_file.stem if out is None else Path(out)
+    say = (lambda text: None) if quiet else _say
+    if max_steps is not None and max_steps < 1:
+        return _fail(f"--max-steps must be a positive integer, got {max_steps}")
+    say(f"aerodiff {__version__}: solve {scene_file}")
+    try:
+        problem = io.load(scene_file)
+        if not problem.targets:
+            raise io.SceneFileError(f"{scene_file}: no [[targets]]: nothing to solve for")
+        if problem.free is None:
+            raise io.SceneFileError(f'{scene_file}: no [free] table: name the free parameters, '
+                                    'e.g. [free] names = ["flow.wind.velocity"]')
+    except io.SceneFileError as e:
+        return _fail(str(e))
+    settings = problem.settings
+    if max_steps is not None:
+        settings = dataclasses.replace(settings, max_steps=max_steps)
+    scene = problem.scene
+    bodies = ", ".join(f"{k}: {b.count} {type(b).__name__.lower()}"
+                       for k, b in scene.bodies.items())
+    groups = ", ".join(f"{k} ({type(g).__name__})" for k, g in scene.flow.groups.items())
+    say(f"  bodies: {bodies}; flow: {groups}")
+    say(f"  {len(problem.targets)} target(s): "
+        + "; ".join(t.label for t in problem.targets))
+    say(f"  free: {', '.join(problem.free.names)}; {settings.t1:g} s at dt = {settings.dt:.4g} s, "
+        f"{settings.solver}, up to {settings.max_steps} steps")
+    try:
+        result = problem.solve(max_steps=settings.max_steps, verbose=not quiet)
+    except (ValueError, TypeError, SimulationError) as e:  # e.g. too stiff for dt
+        return _fail(f"{scene_file}: {e}")
+    except KeyboardInterrupt:  # before the solver started: there is no design to keep
+        print("aerodiff solve: interrupted before the solve started; nothing written",
+              file=sys.stderr, flush=True)
+        return 130
+
+    ok = result.result.successful
+    out.mkdir(parents=True, exist_ok=True)
+    solved_path, report_path, png = (out / "solved.toml", out / "report.json",
+                                     out / "trajectories.png")
+    say(f"writing {solved_path}, {report_path} and {png} ...")
+    written = {}
+    try:
+        io.save(io.with_solution(problem, result), solved_path)
+        written["solved"] = solved_path.name
+    except ValueError as e:  # a solved value a scene file cannot hold: keep the rest
+        print(f"aerodiff solve: warning: {solved_path} not written: {e}", file=sys.stderr)
+    try:
+        _write_before_after(png, problem, result, scene_file.name)
+        written["picture"] = png.name
+    except Exception as e:  # a picture must never cost the solved design and its report
+        print(f"aerodiff solve: warning: {png} not written: {e!r}", file=sys.stderr)
+    written["report"] = report_path.name
+    report = {
+        "scene_file": str(scene_file),
+        "aerodiff_version": __version__,
+        "result": {"outcome": result.result.name, "successful": ok,
+                   "message": result.message},
+        "targets": {"before": result.initial_report, "after": result.report,
+                    "holdout": result.holdout_report},
+        "parameters": {"before": result.initial_parameters, "after": result.parameters},
+        "settings": dataclasses.asdict(settings),
+        "stats": result.stats,
+        "history": result.history,
+        "files": written,
+    }
+    report_path.write_text(_json(_jsonable(report)) + "\n")
+    if quiet:  # solve() printed these already otherwise
+        for row in result.report:
+            _say(f"  {row['target']}: {row['met']}/{row['total']} met")
+    if ok:
+        _say(f"done: {result.message}; written to {out}")
+        return 0
+    _say(f"not solved: {result.message}; written to {out} (exit status {EXIT_NOT_SOLVED})")
+    return EXIT_NOT_SOLVED
+
+
+def _jsonable(value):
+    """Report data as JSON data: arrays as lists, floats rounded, non-finite as null."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray) or hasattr(value, "__jax_array__") or (
+            type(value).__module__.startswith("jax")):
+        return _jsonable(np.asarray(value).tolist())
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | float | np.integer | np.floating):
+        return _num(value)
+    return value
+
+
+def _write_before_after(path: Path, problem, result, name: str) -> None:
+    """Side and top views of every body group's paths, before (left) and after (right),
+    with the targets' regions marked, on the same scale."""
+    from matplotlib.figure import Figure
+
+    from . import plot
+
+    scene = problem.scene
+    trajs = (result.initial_trajectory, result.trajectory)
+    c = np.concatenate([np.asarray(t[k].centroids).reshape(-1, 3)
+                        for t in trajs for k in scene.bodies])
+    c = c[np.all(np.isfinite(c), axis=-1)]
+    marks = _target_points(problem.targets)
+    if marks.size:
+        c = np.concatenate([c, marks])
+    lo, hi = (c.min(0) - 0.2, c.max(0) + 0.2) if c.size else (-np.ones(3), np.ones(3))
+    span = hi - lo
+    width = 12.0
+    heights = np.clip(0.46 * width * span[[2, 1]] / span[0], 1.4, 5.0)
+    fig = Figure(figsize=(width, float(heights.sum()) + 1.8), layout="constrained")
+    axes = fig.subplots(2, 2, height_ratios=tuple(heights))
+    reports = (result.initial_report, result.report)
+    for col, (traj, when) in enumerate(zip(trajs, ("before", "after"), strict=True)):
+        met = ", ".join(f"{r['met']}/{r['total']}" for r in reports[col])
+        for i, k in enumerate(scene.bodies):
+            plot.trajectories(traj, k, ax=axes[0, col], projection="xz", ground=scene.ground,
+                              title=f"{when}: side view (x-z), targets met {met}",
+                              legend=i == 0 and col == 0)
+            plot.trajectories(traj, k, ax=axes[1, col], projection="xy", ground=None,
+                              title=f"{when}: top view (x-y)", legend=False)
+        for row, (a, b) in enumerate(((0, 2), (0, 1))):
+            ax = axes[row, col]
+            if marks.size:
+                ax.scatter(marks[:, a], marks[:, b], marker="*", s=90, color="tab:red",
+                           zorder=4, label="target")
+            ax.set_aspect("equal", adjustable="box")  # one scale, the same limits both sides
+            ax.set_xlim(lo[a], hi[a])
+            ax.set_ylim(lo[b], hi[b])
+    fig.suptitle(f"aerodiff solve {name}: before and after {result.stats['iterations']} "
+                 f"solver steps ({result.result.name})")
+    fig.savefig(path, dpi=80)
+    _shrink_png(path)
+
+
+def _target_points(targets) -> np.ndarray:
+    """Points (P, 3) that mark where the targets are: region centres and path points."""
+    points = []
+    for target in targets:
+        region = getattr(target, "region", None)
+        if region is not None and hasattr(region, "centre"):
+            points.append(np.asarray(region.centre, float)[None])
+        elif region is not None and hasattr(region, "lo"):
+            points.append(0.5 * (np.asarray(region.lo, float) + np.asarray(region.hi, float))[None])
+        if getattr(target, "points", None) is not None:
+            points.append(np.asarray(target.points, float).reshape(-1, 3))
+    return np.concatenate(points) if points else np.zeros((0, 3))
 
 
 def _motion(body_traj, ground: float) -> dict:

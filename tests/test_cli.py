@@ -14,6 +14,8 @@ import pytest
 
 import aerodiff as ad
 from aerodiff import cli, plot, scenes
+from aerodiff import io as scene_io
+from aerodiff.design.solve import Outcome
 
 matplotlib.use("Agg")
 
@@ -225,3 +227,190 @@ def test_readme_picture_is_committed_and_small():
     png = ROOT / "docs" / "demo-leaves.png"
     assert 10_000 < png.stat().st_size < 200_000
     assert matplotlib.image.imread(png)[..., :3].std() > 0.05
+
+
+# --- aerodiff solve scene.toml --------------------------------------------------------------
+
+# Three particles in a uniform wind whose velocity is free; no gravity. drag / mass = 40 /s
+# and dt = 1/120 s, so semi-implicit Euler gives, exactly, v_n = U (1 - q^n) with
+# q = 1 - 40 dt = 2/3 and x_N = x_0 + U dt (N - q (1 - q^N) / (1 - q)).
+SOLVE_TOML = """
+gravity = [0.0, 0.0, 0.0]
+
+[flow.wind]
+kind = "Uniform"
+velocity = [0.5, 0.0, 0.0]
+
+[bodies.dust]
+kind = "particles"
+positions = [[0.0, 0.0, 1.0], [0.0, 0.2, 1.0], [0.0, -0.2, 1.0]]
+mass = 1e-3
+drag = 4e-2
+
+[[targets]]
+kind = "keyframe"
+bodies = "dust"
+time = 0.5
+region = {sphere = {centre = [1.0, 0.0, 1.0], radius = 0.3}}
+
+[free]
+names = ["flow.wind.velocity"]
+
+[solve]
+t1 = 0.5
+dt = 0.008333333333333333
+max_steps = 20
+
+[holdout.dust]
+positions = [[0.0, 0.05, 1.0], [0.0, 0.25, 1.0], [0.0, -0.15, 1.0]]
+"""
+GOAL, RADIUS = np.array([1.0, 0.0, 1.0]), 0.3
+X0 = np.array([[0.0, 0.0, 1.0], [0.0, 0.2, 1.0], [0.0, -0.2, 1.0]])
+
+
+def _final_positions(wind):
+    dt, n, q = 1 / 120, 60, 2 / 3
+    return X0 + np.asarray(wind, float) * dt * (n - q * (1 - q**n) / (1 - q))
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    """`aerodiff solve scene.toml --out DIR` once for the module."""
+    folder = tmp_path_factory.mktemp("solve")
+    scene_file = folder / "scene.toml"
+    scene_file.write_text(SOLVE_TOML)
+    status, stdout, stderr = run(["solve", str(scene_file), "--out", str(folder / "out")])
+    return status, stdout, stderr, folder / "out"
+
+
+def test_solve_succeeds_and_shows_progress(solved):
+    status, stdout, stderr, out = solved
+    assert status == 0, stdout + stderr
+    for words in ("solve", "compiling", "step   1", "loss", "3/3 met", "done"):
+        assert words in stdout
+    assert {p.name for p in out.iterdir()} == {"solved.toml", "report.json",
+                                                "trajectories.png"}
+
+
+def test_solved_scene_file_holds_the_solved_design(solved):
+    """solved.toml loads; its wind brings every particle into the target sphere, by the
+    exact discrete motion, and a simulation of the loaded scene agrees."""
+    out = solved[3]
+    problem = scene_io.load(out / "solved.toml")
+    wind = np.asarray(problem.scene.flow["wind"].velocity, float)
+    assert not np.allclose(wind, [0.5, 0.0, 0.0])
+    x = _final_positions(wind)
+    assert np.all(np.linalg.norm(x - GOAL, axis=-1) <= RADIUS)
+    assert np.any(np.linalg.norm(_final_positions([0.5, 0, 0]) - GOAL, axis=-1) > RADIUS)
+    traj = ad.simulate(problem.scene, 0.5, 1 / 120)
+    np.testing.assert_allclose(traj["dust"].positions[-1], x, atol=1e-5)
+    # everything else is as it was: the same targets, free names, settings, holdout
+    original = scene_io.loads(SOLVE_TOML)
+    assert problem.settings == original.settings and problem.free.names == ("flow.wind.velocity",)
+    assert problem.spec["holdout"] == original.spec["holdout"]
+
+
+def test_report_says_what_happened(solved):
+    out = solved[3]
+    report = json.loads((out / "report.json").read_text())
+    for key in ("scene_file", "result", "targets", "parameters", "stats", "history",
+                "settings", "files"):
+        assert key in report
+    assert report["result"]["successful"] is True
+    assert report["result"]["outcome"] in ("converged", "targets_met")
+    before, after = report["targets"]["before"][0], report["targets"]["after"][0]
+    assert before["total"] == after["total"] == 3 and after["met"] == 3
+    # the initial wind carries the particles 0.48 m of the 0.7 m they need: none met
+    assert before["met"] == 0
+    holdout = report["targets"]["holdout"][0]
+    held = X0 + [0.0, 0.05, 0.0]
+    wind = np.array(report["parameters"]["after"]["flow.wind.velocity"])
+    x_held = held + _final_positions(wind) - X0
+    assert holdout["met"] == int(np.sum(np.linalg.norm(x_held - GOAL, axis=-1) <= RADIUS))
+    assert report["parameters"]["before"]["flow.wind.velocity"] == [0.5, 0.0, 0.0]
+    solved_wind = scene_io.load(out / "solved.toml").scene.flow["wind"].velocity
+    np.testing.assert_allclose(wind, solved_wind, rtol=1e-5, atol=1e-6)
+    assert report["stats"]["iterations"] == len(report["history"]) >= 1
+    assert report["files"] == {"solved": "solved.toml", "picture": "trajectories.png",
+                               "report": "report.json"}
+
+
+def test_solve_picture_shows_before_and_after(solved):
+    image = matplotlib.image.imread(solved[3] / "trajectories.png")
+    assert image.shape[1] > image.shape[0] > 200  # two columns side by side
+    rgb = image[..., :3]
+    assert rgb.std() > 0.05
+    half = rgb.shape[1] // 2
+    assert not np.allclose(rgb[:, :half], rgb[:, half:2 * half])  # the paths differ
+
+
+def test_interrupted_solve_still_writes_its_best_design(tmp_path, monkeypatch):
+    """Ctrl-C during the solve: the best design so far is written, and the status says the
+    solve did not succeed."""
+    original = scene_io.Problem.solve
+
+    def interrupt_at_step_two(self, **options):
+        calls = []
+
+        def callback(**info):
+            calls.append(info["loss"])
+            if len(calls) == 2:
+                raise KeyboardInterrupt
+
+        return original(self, callback=callback, **options)
+
+    monkeypatch.setattr(scene_io.Problem, "solve", interrupt_at_step_two)
+    scene_file = tmp_path / "scene.toml"
+    scene_file.write_text(SOLVE_TOML)
+    status, stdout, stderr = run(["solve", str(scene_file), "--out", str(tmp_path / "out"),
+                                  "--quiet"])
+    assert status == cli.EXIT_NOT_SOLVED == 3, stdout + stderr
+    assert "step   1" not in stdout  # quiet
+    assert "not solved: interrupted" in stdout and "exit status 3" in stdout
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["result"] == {"outcome": "interrupted", "successful": False,
+                                "message": Outcome.interrupted.message}
+    assert len(report["history"]) == 2
+    kept = scene_io.load(tmp_path / "out" / "solved.toml").scene.flow["wind"].velocity
+    np.testing.assert_allclose(kept, report["parameters"]["after"]["flow.wind.velocity"],
+                               rtol=1e-5, atol=1e-6)
+    assert not np.allclose(kept, [0.5, 0.0, 0.0])  # a solver step's design, not the start
+    assert (tmp_path / "out" / "trajectories.png").is_file()
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda t: t.replace('kind = "Uniform"', "kind = Uniform"), "not valid TOML"),
+    (lambda t: t.replace("max_steps = 20", "max_steps = 20\nsteps = 2"),
+     "[solve] steps: unknown key"),
+    (lambda t: t.split("[[targets]]")[0] + "[free]" + t.split("[free]")[1],
+     "no [[targets]]: nothing to solve for"),
+    (lambda t: t.replace('[free]\nnames = ["flow.wind.velocity"]\n', ""), "no [free] table"),
+    (lambda t: t.replace("drag = 4e-2", "drag = 400.0"), "too stiff"),  # fails in solve()
+])
+def test_bad_scene_file_fails_with_status_2_and_writes_nothing(tmp_path, change, message):
+    scene_file = tmp_path / "scene.toml"
+    scene_file.write_text(change(SOLVE_TOML))
+    status, _, stderr = run(["solve", str(scene_file), "--out", str(tmp_path / "out")])
+    assert status == 2
+    assert stderr.startswith(f"aerodiff solve: error: {scene_file}") and message in stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["solve"], "required"),
+    (["solve", "scene.toml", "--max-steps", "x"], "invalid int value"),
+    (["solve", "scene.toml", "--max-steps", "0"], "--max-steps must be a positive integer"),
+    (["solve", "missing.toml"], "missing.toml: no such scene file"),
+])
+def test_solve_usage_errors(argv, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    status, _, stderr = run(argv)
+    assert status == 2 and message in stderr
+    assert not (tmp_path / "aerodiff-out").exists()
+
+
+def test_solve_help_documents_the_exit_status():
+    status, stdout, _ = run(["solve", "--help"])
+    assert status == 0
+    assert "--out" in stdout and "--max-steps" in stdout and "--quiet" in stdout
+    assert "status 0" in stdout and "3: not solved" in stdout
