@@ -47,6 +47,7 @@ try:
 except importlib.metadata.PackageNotFoundError:  # running from a source tree
     __version__ = "0+unknown"
 
+from . import export as export
 from . import io as io
 from . import plot as plot
 from . import scenes as scenes

@@ -5,9 +5,11 @@ picture of the bodies' paths (``trajectories.png``) and a summary (``summary.jso
 
 ``aerodiff solve scene.toml --out DIR`` solves the design problem of a scene file
 (:mod:`aerodiff.io`) and writes the solved scene (``solved.toml``), a report
-(``report.json``) and the paths before and after (``trajectories.png``). Exit status: 0 when
-the solve converged or met every target, 3 when it did not (interrupted, stalled, out of
-steps: the best design is written all the same), 2 for bad arguments or a bad scene file.
+(``report.json``) and the paths before and after (``trajectories.png``); ``--export FOLDER``
+also writes the solved design's trajectory for animation tools (:mod:`aerodiff.export`).
+Exit status: 0 when the solve converged or met every target, 3 when it did not
+(interrupted, stalled, out of steps: the best design is written all the same), 2 for bad
+arguments or a bad scene file.
 """
 
 from __future__ import annotations
@@ -46,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:  # argparse's errors and --help: give the status back to the caller
         return e.code if isinstance(e.code, int) else int(e.code is not None)
     if args.command == "solve":
-        return solve(args.scene, out=args.out, max_steps=args.max_steps, quiet=args.quiet)
+        return solve(args.scene, out=args.out, max_steps=args.max_steps, quiet=args.quiet,
+                     export=args.export, fps=args.fps)
     if args.list:
         return _list_scenes()
     return demo(args.name, out=args.out, small=args.small, seed=args.seed)
@@ -90,6 +93,11 @@ def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
                               help="solver iterations at most (default: the file's [solve])")
     solve_parser.add_argument("--quiet", action="store_true",
                               help="no progress, only the outcome")
+    solve_parser.add_argument("--export", type=Path, default=None, metavar="DIR",
+                              help="also write the solved design's trajectory for animation "
+                              "tools into DIR: NPZ, CSV and glTF (.glb, needs aerodiff[export])")
+    solve_parser.add_argument("--fps", type=float, default=24.0, metavar="FPS",
+                              help="frame rate of --export (default 24)")
     return parser, demo_parser
 
 
@@ -175,14 +183,17 @@ def _fail(message: str) -> int:
 
 
 def solve(scene_file: Path | str, *, out: Path | str | None = None,
-          max_steps: int | None = None, quiet: bool = False) -> int:
+          max_steps: int | None = None, quiet: bool = False,
+          export: Path | str | None = None, fps: float = 24.0) -> int:
     """Solve the design problem of the scene file ``scene_file`` (:mod:`aerodiff.io`).
 
     Writes ``solved.toml`` (the solved scene, loadable), ``report.json`` (targets met before
     and after and on held-out bodies, the outcome, statistics, parameters before and after,
     the loss history) and ``trajectories.png`` (before and after) into ``out`` (default
     ``./aerodiff-out/<file name without .toml>``). An interrupted or failed solve still
-    writes its best design.
+    writes its best design. With ``export`` (a folder), the solved design's trajectory is
+    also written there at ``fps`` frames per second (:func:`aerodiff.export.export`; glTF
+    only when pygltflib is installed).
 
     Returns:
         0 when the solve converged or met every target; :data:`EXIT_NOT_SOLVED` (3) when it
@@ -197,6 +208,8 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     say = (lambda text: None) if quiet else _say
     if max_steps is not None and max_steps < 1:
         return _fail(f"--max-steps must be a positive integer, got {max_steps}")
+    if not (math.isfinite(fps) and fps > 0):
+        return _fail(f"--fps must be a positive number of frames per second, got {fps:g}")
     say(f"aerodiff {__version__}: solve {scene_file}")
     try:
         problem = io.load(scene_file)
@@ -244,6 +257,10 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
         written["picture"] = png.name
     except Exception as e:  # a picture must never cost the solved design and its report
         print(f"aerodiff solve: warning: {png} not written: {e!r}", file=sys.stderr)
+    if export is not None:
+        exported = _export(Path(export), result.trajectory, scene, fps, say)
+        if exported:
+            written["export"] = exported
     written["report"] = report_path.name
     report = {
         "scene_file": str(scene_file),
@@ -267,6 +284,26 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
         return 0
     _say(f"not solved: {result.message}; written to {out} (exit status {EXIT_NOT_SOLVED})")
     return EXIT_NOT_SOLVED
+
+
+def _export(folder: Path, traj, scene, fps: float, say) -> list[str]:
+    """Write the trajectory for animation tools; a failure warns and costs nothing else."""
+    from . import export
+
+    formats = export.FORMATS
+    try:
+        import pygltflib  # noqa: F401
+    except ImportError:
+        formats = tuple(f for f in formats if f != "gltf")
+        print("aerodiff solve: warning: no glTF export without pygltflib "
+              "(pip install aerodiff[export]); writing NPZ and CSV", file=sys.stderr)
+    say(f"exporting the solved trajectory at {fps:g} fps into {folder} ...")
+    try:
+        paths = export.export(traj, folder, fps=fps, formats=formats, triangles=scene)
+    except Exception as e:  # an export must never cost the solved design and its report
+        print(f"aerodiff solve: warning: export to {folder} failed: {e!r}", file=sys.stderr)
+        return []
+    return [str(p) for p in paths]
 
 
 def _jsonable(value):

@@ -1,0 +1,487 @@
+"""Trajectories for animation tools: resampled to a frame rate, written as NPZ, CSV and glTF.
+
+Animators finish in Blender, Houdini or Maya. :func:`export` writes, per body group of a
+:class:`~aerodiff.Trajectory`, resampled to ``fps`` frames per second (frame ``k`` at
+``k / fps`` s):
+
+- ``GROUP.npz``: ``times`` (K,), per-body transforms ``positions`` (K, B, 3) (the centroid:
+  a leaf's centre of mass, a particle's position) and ``orientations`` (K, B, 4) unit
+  quaternions (w, x, y, z) (identity for particles), and for leaves the per-frame vertex
+  positions ``vertices`` (K, L, V, 3), ``triangles`` (T, 3) and ``mesh`` (L, V, 3), each
+  leaf's template mesh in its body frame; also ``fps``, ``up``, ``units``.
+- ``GROUP.csv``: the transforms, one row per frame and body:
+  ``frame, time, body, px, py, pz, qw, qx, qy, qz``; for leaves also
+  ``GROUP_vertices.csv``: ``frame, time, body, vertex, x, y, z``.
+- ``GROUP.glb``: binary glTF 2.0 (through pygltflib, the ``export`` extra), which Blender,
+  Houdini and Maya import directly: one node per body under a root node named GROUP, a leaf
+  node with its own mesh (vertices in the leaf's body frame, so that node transform times
+  mesh gives the leaf), a particle node with a small octahedron; one animation GROUP with
+  LINEAR translation (and, for leaves, rotation) channels sampled at the frame times. glTF
+  interpolates rigid motion only: a leaf's small spring deformation is in the NPZ and CSV.
+- ``export.json``: frame rate, frame count, units, axes and the files written.
+
+Units are metres and seconds throughout. Axes: aerodiff is z-up, glTF is y-up. With
+``up="y"`` (default) every file holds the standard z-up to y-up conversion, a rotation by
+-90 degrees about x: positions (x, y, z) -> (x, z, -y), and quaternions (w, x, y, z) ->
+(w, x, z, -y) (the rotation conjugated by the same change of axes, so a leaf lying flat
+keeps the identity rotation and its mesh normal points along +y). ``up="z"`` keeps
+aerodiff's frame (the glTF is then lying on its back in a y-up tool).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from jaxtyping import Float
+
+from .sim import Trajectory
+
+FORMATS = ("npz", "csv", "gltf")
+Up = Literal["y", "z"]
+# A frame time within this fraction of a frame of the trajectory's end still counts as inside:
+# float32 frame times (e.g. 0.39999998 for 0.4 s) must not lose the last frame.
+_END_TOLERANCE = 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class Frames:
+    """One body group resampled at the frame times; aerodiff's frame (z-up), m.
+
+    Attributes:
+        positions: (K, *S, 3) m, particle positions or leaf vertex positions.
+        centroids: (K, B, 3) m, per-body positions (leaf centres of mass).
+        orientations: (K, L, 4) unit quaternions (w, x, y, z) of leaves, sign-continuous
+            between frames (the first with w >= 0); None for particles.
+    """
+
+    positions: np.ndarray
+    centroids: np.ndarray
+    orientations: np.ndarray | None
+
+
+def frame_times(t0: float, t1: float, fps: float) -> Float[np.ndarray, " K"]:
+    """Times k / fps (s) of the frames in [t0, t1] (within a thousandth of a frame)."""
+    first = math.ceil(t0 * fps - _END_TOLERANCE)
+    last = math.floor(t1 * fps + _END_TOLERANCE)
+    return np.arange(first, last + 1, dtype=np.float64) / fps
+
+
+def resample(traj: Trajectory, fps: float = 24,
+             groups: Sequence[str] | None = None) -> tuple[Float[np.ndarray, " K"],
+                                                            dict[str, Frames]]:
+    """Resample a trajectory to frames at k / fps s covering its time span.
+
+    Positions and centroids are interpolated linearly between the saved frames. Orientations
+    are interpolated by slerp (constant angular velocity between two saved frames), after
+    flipping signs so that successive saved quaternions lie in one hemisphere: q and -q are
+    the same rotation, and slerp between opposite-signed neighbours would take the long way
+    round. Slerp rather than normalised lerp because it is what glTF importers do between
+    LINEAR rotation keys, so the exported keys and the tool's in-betweens agree; between
+    frames that close, the two differ by less than a part in a thousand of the angle anyway.
+
+    Arguments:
+        traj: a :class:`~aerodiff.Trajectory`; its times must increase.
+        fps: frames per second (24, 25, 30 or any positive number).
+        groups: body groups to resample; default all.
+
+    Returns:
+        ``(times, frames)``: frame times (K,) in s, float64, and group name ->
+        :class:`Frames` (float64, aerodiff's frame).
+
+    Raises:
+        ValueError: for a bad fps, an unknown group, non-increasing times, a trajectory that
+            holds no frame time, or non-finite values (a failed simulation).
+    """
+    fps = _check_fps(fps)
+    groups = _check_groups(traj, groups)
+    t = np.asarray(traj.times, dtype=np.float64)
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError(f"traj.times must have shape (F,) with F >= 1, got {t.shape}")
+    if np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
+        raise ValueError("traj.times must be finite and strictly increasing")
+    times = frame_times(float(t[0]), float(t[-1]), fps)
+    if times.size == 0:
+        raise ValueError(
+            f"the trajectory spans {t[0]:.6g} s to {t[-1]:.6g} s, which holds no frame time "
+            f"k / {fps:g} s; simulate longer or raise fps")
+    # Interval i = [t[i], t[i+1]] and weight w of each frame time; clipped so that times a
+    # rounding error outside the span take the end frames.
+    if t.size == 1:
+        lo = hi = np.zeros(times.shape, dtype=np.intp)
+        w = np.zeros(times.shape)
+    else:
+        lo = np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 2)
+        hi = lo + 1
+        w = np.clip((times - t[lo]) / (t[hi] - t[lo]), 0.0, 1.0)
+
+    def lerp(a):
+        ww = w.reshape((-1,) + (1,) * (a.ndim - 1))
+        return (1.0 - ww) * a[lo] + ww * a[hi]
+
+    out = {}
+    for name in groups:
+        body = traj[name]
+        arrays = {"positions": np.asarray(body.positions, dtype=np.float64),
+                  "centroids": np.asarray(body.centroids, dtype=np.float64)}
+        if body.orientations is not None:
+            arrays["orientations"] = np.asarray(body.orientations, dtype=np.float64)
+        for key, a in arrays.items():
+            bad = ~np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)
+            if bad.any():
+                raise ValueError(
+                    f"traj[{name!r}].{key} is non-finite from t = {t[np.argmax(bad)]:.6g} s "
+                    f"on ({traj.message or 'non-finite values'}); nothing to export")
+        q = arrays.get("orientations")
+        out[name] = Frames(
+            positions=lerp(arrays["positions"]),
+            centroids=lerp(arrays["centroids"]),
+            orientations=None if q is None else _slerp(_continuous(q), lo, hi, w),
+        )
+    return times, out
+
+
+def export(traj: Trajectory, directory: str | Path, fps: float = 24,
+           groups: Sequence[str] | None = None,
+           formats: Sequence[str] = FORMATS, *, up: Up = "y",
+           triangles=None, particle_size: float = 0.01) -> list[Path]:
+    """Write a trajectory for animation tools (see the module docstring for the files).
+
+    Arguments:
+        traj: a :class:`~aerodiff.Trajectory`.
+        directory: output folder (created when missing).
+        fps: frames per second.
+        groups: body groups to write; default all.
+        formats: any of ``"npz"``, ``"csv"``, ``"gltf"`` (binary ``.glb``).
+        up: ``"y"`` (default): convert aerodiff's z-up frame to the y-up frame of glTF,
+            Houdini and Maya, (x, y, z) -> (x, z, -y), in every file; ``"z"``: keep it.
+        triangles: the leaves' triangles: the :class:`~aerodiff.Scene` (or a dict of
+            body groups) that was simulated, or a dict group -> (T, 3) indices; default the
+            six-triangle leaf of :func:`~aerodiff.leaf_template` for leaves of 7 vertices.
+        particle_size: m, the size of the octahedron that stands for a particle in glTF.
+
+    Returns:
+        The paths written.
+
+    Raises:
+        ValueError: bad arguments (named), see also :func:`resample`.
+        ImportError: ``"gltf"`` asked for without pygltflib (``pip install aerodiff[export]``).
+    """
+    formats = tuple(formats)
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown or not formats:
+        raise ValueError(f"formats must be some of {FORMATS}, got {formats}")
+    if up not in ("y", "z"):
+        raise ValueError(f"up must be 'y' (glTF, Houdini, Maya) or 'z' (aerodiff), got {up!r}")
+    if not (particle_size > 0 and math.isfinite(particle_size)):
+        raise ValueError(f"particle_size must be a positive number of m, got {particle_size}")
+    gltf = _import_pygltflib() if "gltf" in formats else None  # fail before writing anything
+    times, frames = resample(traj, fps, groups)
+    fps = float(fps)
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    manifest = {"fps": fps, "frames": int(times.size), "start_s": float(times[0]),
+                "end_s": float(times[-1]), "units": {"length": "m", "time": "s"},
+                "up": up, "axes": _AXES[up], "quaternions": "unit, (w, x, y, z) in NPZ/CSV, "
+                "(x, y, z, w) in glTF", "groups": {}}
+    for name, fr in frames.items():
+        data = _group_data(name, fr, traj[name].positions.shape, up, triangles)
+        files = []
+        if "npz" in formats:
+            files.append(_write_npz(directory / f"{name}.npz", times, fps, up, data))
+        if "csv" in formats:
+            files.extend(_write_csv(directory, name, times, data))
+        if gltf is not None:
+            files.append(_write_glb(gltf, directory / f"{name}.glb", name, times, fps, up,
+                                    data, particle_size))
+        written.extend(files)
+        manifest["groups"][name] = {"kind": "leaves" if data.leaves else "particles",
+                                    "bodies": int(data.positions.shape[1]),
+                                    "files": [p.name for p in files]}
+    manifest_path = directory / "export.json"
+    manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
+    written.append(manifest_path)
+    return written
+
+
+# --- resampling ------------------------------------------------------------------------------
+
+def _check_fps(fps) -> float:
+    if isinstance(fps, bool) or not isinstance(fps, int | float | np.integer | np.floating) \
+            or not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
+    return float(fps)
+
+
+def _check_groups(traj: Trajectory, groups) -> list[str]:
+    if groups is None:
+        return list(traj.bodies)
+    if isinstance(groups, str):
+        groups = [groups]
+    missing = [g for g in groups if g not in traj.bodies]
+    if missing or not groups:
+        raise ValueError(f"groups must name body groups of the trajectory "
+                         f"({sorted(traj.bodies)}), got {list(groups)}")
+    return list(groups)
+
+
+def _continuous(q: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 so that each quaternion is within 90 degrees (4D) of the one
+    before: the cumulative product of the signs of successive dot products."""
+    dots = np.sum(q[1:] * q[:-1], axis=-1)
+    signs = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
+    q = q.copy()
+    q[1:] *= signs[..., None]
+    return q
+
+
+def _slerp(q: np.ndarray, lo, hi, w) -> np.ndarray:
+    """Slerp between q[lo] and q[hi] (same hemisphere) with weights w; (K, L, 4)."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)  # saved in float32: not quite unit
+    a, b = q[lo], q[hi]
+    w = w[:, None]
+    # The 4D angle between a and b; atan2 of the chord lengths stays accurate for the small
+    # angles between saved frames, where arccos(a . b) loses half the digits.
+    angle = 2.0 * np.arctan2(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
+    sin = np.sin(angle)
+    small = sin < 1e-9  # (nearly) the same rotation: lerp, no 0/0
+    safe = np.where(small, 1.0, sin)
+    ca = np.where(small, 1.0 - w, np.sin((1.0 - w) * angle) / safe)
+    cb = np.where(small, w, np.sin(w * angle) / safe)
+    out = ca[..., None] * a + cb[..., None] * b
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+# --- the data of one group, in the output frame -----------------------------------------------
+
+_AXES = {"y": "y up: aerodiff's (x, y, z) written as (x, z, -y)",
+         "z": "z up: aerodiff's frame, unchanged"}
+
+
+def _to_up(p: np.ndarray, up: str) -> np.ndarray:
+    """Points (..., 3) from aerodiff's z-up frame to the output frame."""
+    if up == "z":
+        return p
+    return np.stack([p[..., 0], p[..., 2], -p[..., 1]], axis=-1)
+
+
+def _quat_to_up(q: np.ndarray, up: str) -> np.ndarray:
+    """Quaternions (..., 4) (w, x, y, z) conjugated by the change of axes: the vector part
+    turns like a point, w stays."""
+    if up == "z":
+        return q
+    return np.concatenate([q[..., :1], _to_up(q[..., 1:], up)], axis=-1)
+
+
+def _rotation_matrix(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) (w, x, y, z) to rotation matrices (..., 3, 3) (numpy)."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+@dataclasses.dataclass(frozen=True)
+class _GroupData:
+    leaves: bool
+    positions: np.ndarray  # (K, B, 3), output frame
+    orientations: np.ndarray  # (K, B, 4) (w, x, y, z), output frame
+    vertices: np.ndarray | None  # (K, L, V, 3)
+    triangles: np.ndarray | None  # (T, 3)
+    mesh: np.ndarray | None  # (L, V, 3) body frame
+
+
+def _group_data(name: str, fr: Frames, shape, up: str, triangles) -> _GroupData:
+    positions = _to_up(fr.centroids, up)
+    if fr.orientations is None:  # particles: identity rotations
+        q = np.zeros(positions.shape[:-1] + (4,))
+        q[..., 0] = 1.0
+        return _GroupData(False, positions, q, None, None, None)
+    vertices = _to_up(fr.positions, up)
+    q = _quat_to_up(fr.orientations, up)
+    # The template: the first frame's vertices in each leaf's body frame, R(q0)^T (x0 - c0).
+    mesh = np.einsum("lji,lvj->lvi", _rotation_matrix(q[0]), vertices[0] - positions[0][:, None])
+    tris = _triangles(name, triangles, int(shape[-2]))
+    return _GroupData(True, positions, q, vertices, tris, mesh)
+
+
+def _triangles(name: str, triangles, n_vertices: int) -> np.ndarray:
+    if triangles is None:
+        from .body.leaves import leaf_template
+
+        verts, tris = leaf_template()
+        if n_vertices != len(verts):
+            raise ValueError(
+                f"the leaves of {name!r} have {n_vertices} vertices, not the template's "
+                f"{len(verts)}: pass triangles= (the Scene that was simulated)")
+        return np.asarray(tris, dtype=np.int64)
+    bodies = getattr(triangles, "bodies", triangles)  # a Scene, or a mapping
+    if not isinstance(bodies, Mapping) or name not in bodies:
+        raise ValueError(f"triangles must be a Scene or a dict with body group {name!r}")
+    tris = np.asarray(getattr(bodies[name], "triangles", bodies[name]))
+    if tris.ndim != 2 or tris.shape[1] != 3 or not np.issubdtype(tris.dtype, np.integer) \
+            or tris.min() < 0 or tris.max() >= n_vertices:
+        raise ValueError(f"triangles[{name!r}] must be (T, 3) vertex indices in "
+                         f"[0, {n_vertices}), got shape {tris.shape}")
+    return tris.astype(np.int64)
+
+
+# --- writers ---------------------------------------------------------------------------------
+
+def _write_npz(path: Path, times, fps: float, up: str, data: _GroupData) -> Path:
+    arrays = {"times": times, "fps": np.float64(fps), "up": np.str_(up),
+              "units": np.str_("m, s"), "positions": data.positions,
+              "orientations": data.orientations}
+    if data.leaves:
+        arrays.update(vertices=data.vertices, triangles=data.triangles, mesh=data.mesh)
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.9g}"  # float32-exact, short
+
+
+def _write_csv(directory: Path, name: str, times, data: _GroupData) -> list[Path]:
+    path = directory / f"{name}.csv"
+    n_frames, n_bodies = data.positions.shape[:2]
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["frame", "time", "body", "px", "py", "pz", "qw", "qx", "qy", "qz"])
+        for k in range(n_frames):
+            time = _fmt(times[k])
+            for b in range(n_bodies):
+                writer.writerow([k, time, b, *map(_fmt, data.positions[k, b]),
+                                 *map(_fmt, data.orientations[k, b])])
+    if not data.leaves:
+        return [path]
+    vpath = directory / f"{name}_vertices.csv"
+    n_verts = data.vertices.shape[2]
+    with vpath.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["frame", "time", "body", "vertex", "x", "y", "z"])
+        for k in range(n_frames):
+            time = _fmt(times[k])
+            for b in range(n_bodies):
+                for v in range(n_verts):
+                    writer.writerow([k, time, b, v, *map(_fmt, data.vertices[k, b, v])])
+    return [path, vpath]
+
+
+def _import_pygltflib():
+    try:
+        import pygltflib
+    except ImportError as e:
+        raise ImportError(
+            "writing glTF needs pygltflib: pip install aerodiff[export] (or pip install "
+            "pygltflib), or leave 'gltf' out of formats") from e
+    return pygltflib
+
+
+class _Blob:
+    """The GLB's binary buffer: buffer views and accessors appended as arrays are added."""
+
+    def __init__(self, g, doc):
+        self.g, self.doc, self.chunks, self.size = g, doc, [], 0
+
+    def add(self, array: np.ndarray, kind: str, target: int | None = None,
+            name: str | None = None) -> int:
+        g = self.g
+        component = {np.dtype(np.float32): g.FLOAT, np.dtype(np.uint32): g.UNSIGNED_INT}
+        data = np.ascontiguousarray(array)
+        raw = data.tobytes()
+        self.doc.bufferViews.append(g.BufferView(buffer=0, byteOffset=self.size,
+                                                 byteLength=len(raw), target=target))
+        pad = -len(raw) % 4  # glTF wants 4-byte aligned views
+        self.chunks.append(raw + b"\x00" * pad)
+        self.size += len(raw) + pad
+        flat = data.reshape(data.shape[0], -1) if kind != "SCALAR" else data.reshape(-1, 1)
+        cast = float if data.dtype.kind == "f" else int
+        self.doc.accessors.append(g.Accessor(
+            bufferView=len(self.doc.bufferViews) - 1, byteOffset=0,
+            componentType=component[data.dtype], count=int(flat.shape[0]), type=kind,
+            min=[cast(v) for v in flat.min(0)], max=[cast(v) for v in flat.max(0)],
+            name=name))
+        return len(self.doc.accessors) - 1
+
+    def bytes(self) -> bytes:
+        return b"".join(self.chunks)
+
+
+def _octahedron(size: float):
+    r = 0.5 * size
+    verts = np.array([(r, 0, 0), (-r, 0, 0), (0, r, 0), (0, -r, 0), (0, 0, r), (0, 0, -r)],
+                     dtype=np.float32)
+    tris = np.array([(0, 2, 4), (2, 1, 4), (1, 3, 4), (3, 0, 4),
+                     (2, 0, 5), (1, 2, 5), (3, 1, 5), (0, 3, 5)], dtype=np.uint32)
+    return verts, tris
+
+
+def _write_glb(g, path: Path, name: str, times, fps: float, up: str, data: _GroupData,
+               particle_size: float) -> Path:
+    from . import __version__
+
+    doc = g.GLTF2(asset=g.Asset(version="2.0", generator=f"aerodiff {__version__}"))
+    doc.asset.extras = {"units": "m, s", "up": up, "axes": _AXES[up], "fps": fps}
+    blob = _Blob(g, doc)
+    colour = [0.45, 0.55, 0.15, 1.0] if data.leaves else [0.6, 0.5, 0.4, 1.0]
+    doc.materials.append(g.Material(
+        name=f"{name}_material", doubleSided=True,  # a leaf is seen from both faces
+        pbrMetallicRoughness=g.PbrMetallicRoughness(baseColorFactor=colour,
+                                                    metallicFactor=0.0, roughnessFactor=0.9)))
+
+    def add_mesh(verts, tris, mesh_name):
+        position = blob.add(verts.astype(np.float32), "VEC3", g.ARRAY_BUFFER)
+        indices = blob.add(tris.astype(np.uint32).reshape(-1), "SCALAR",
+                           g.ELEMENT_ARRAY_BUFFER)
+        doc.meshes.append(g.Mesh(name=mesh_name, primitives=[g.Primitive(
+            attributes=g.Attributes(POSITION=position), indices=indices, material=0,
+            mode=g.TRIANGLES)]))
+        return len(doc.meshes) - 1
+
+    n_bodies = data.positions.shape[1]
+    if not data.leaves:
+        octahedron = add_mesh(*_octahedron(particle_size), f"{name}_particle")
+    time_input = blob.add(times.astype(np.float32), "SCALAR", name=f"{name}_times")
+    animation = g.Animation(name=name)
+    xyzw = data.orientations[..., [1, 2, 3, 0]]  # glTF order
+    children = []
+    for b in range(n_bodies):
+        label = f"{name}_{b:04d}"
+        mesh = add_mesh(data.mesh[b], data.triangles, label) if data.leaves else octahedron
+        # The node's static transform is the first frame, for tools that ignore animation.
+        node = g.Node(name=label, mesh=mesh,
+                      translation=[float(v) for v in data.positions[0, b]])
+        if data.leaves:
+            node.rotation = [float(v) for v in xyzw[0, b]]
+        doc.nodes.append(node)
+        node_index = len(doc.nodes) - 1
+        children.append(node_index)
+        channels = [("translation", data.positions[:, b], "VEC3")]
+        if data.leaves:
+            channels.append(("rotation", xyzw[:, b], "VEC4"))
+        for path_name, values, kind in channels:
+            output = blob.add(values.astype(np.float32), kind, name=f"{label}_{path_name}")
+            animation.samplers.append(g.AnimationSampler(input=time_input, output=output,
+                                                         interpolation=g.ANIM_LINEAR))
+            animation.channels.append(g.AnimationChannel(
+                sampler=len(animation.samplers) - 1,
+                target=g.AnimationChannelTarget(node=node_index, path=path_name)))
+    doc.nodes.append(g.Node(name=name, children=children))
+    doc.scenes.append(g.Scene(name=name, nodes=[len(doc.nodes) - 1]))
+    doc.scene = 0
+    doc.animations.append(animation)
+    raw = blob.bytes()
+    doc.buffers.append(g.Buffer(byteLength=len(raw)))
+    doc.set_binary_blob(raw)
+    doc.save_binary(str(path))
+    return path
