@@ -12,6 +12,7 @@ took to reach aerodiff's final success rate (or null), and the ratio.
     python benchmarks/bench_solve.py                      # cyclone_bin, full size
     python benchmarks/bench_solve.py --small              # a quick smoke run
     python benchmarks/bench_solve.py --problem path --budget-factor 2
+    python benchmarks/bench_solve.py --body leaves        # six-triangle leaves
 """
 
 from __future__ import annotations
@@ -45,11 +46,11 @@ def _stride(settings) -> int:
 def run_aerodiff(problem, max_steps):
     import aerodiff as ad
 
-    s = problem.settings
+    kwargs = {**problem.solve_kwargs(), "verbose": True}
+    if max_steps:
+        kwargs["max_steps"] = max_steps
     t0 = time.perf_counter()
-    result = ad.solve(problem.scene, problem.targets, problem.free, s.t1, s.dt,
-                      substeps=s.substeps, max_steps=max_steps, holdout=problem.holdout,
-                      verbose=True)
+    result = ad.solve(problem.scene, problem.targets, problem.free, **kwargs)
     wall = time.perf_counter() - t0
     frac = float(np.mean([r["fraction"] for r in result.report]))
     held = (float(np.mean([r["fraction"] for r in result.holdout_report]))
@@ -129,7 +130,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problem", default="cyclone_bin")
     parser.add_argument("--small", action="store_true")
-    parser.add_argument("--max-steps", type=int, default=30)
+    parser.add_argument("--body", default=None, choices=["leaves", "particles"],
+                        help="the problem's body kind (default: the problem's own)")
+    parser.add_argument("--max-steps", type=int, default=None,
+                        help="override the problem's max_steps")
     parser.add_argument("--budget-factor", type=float, default=1.0,
                         help="scipy's time budget as a multiple of aerodiff's time")
     parser.add_argument("--no-scipy", action="store_true")
@@ -137,9 +141,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     from aerodiff import scenes
 
-    problem = scenes.problem(args.problem, small=args.small)
+    size = {"small": args.small} | ({"body": args.body} if args.body else {})
+    problem = scenes.problem(args.problem, **size)
     _, ours = run_aerodiff(problem, args.max_steps)
-    out = {"problem": args.problem, "small": args.small, "aerodiff": ours,
+    out = {"problem": args.problem, "small": args.small, "body": args.body, "aerodiff": ours,
            "cpu_count": jax.local_device_count(), "backend": jax.default_backend()}
     if not args.no_scipy:
         theirs = run_scipy(problem, args.budget_factor * ours["seconds"], ours["success"])
