@@ -28,9 +28,9 @@ import numpy as np
 
 from . import scenes
 
-# The scene `aerodiff demo` runs without a NAME. Issue 3 makes this the cyclone-bin solve
-# (inverse design); until then it is the forward leaves demo.
-DEFAULT_DEMO = "leaves"
+# The scene `aerodiff demo` runs without a NAME: the paper's garbage bin, solved (inverse
+# design). Scenes that are design problems are solved by `demo`; `--forward` only simulates.
+DEFAULT_DEMO = "cyclone_bin"
 LIFT_HEIGHT = 0.5  # m above the ground: a leaf that rose above it counts as lifted
 EXIT_NOT_SOLVED = 3  # `aerodiff solve`: the files are written, but the solve did not succeed
 
@@ -52,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
                      export=args.export, fps=args.fps)
     if args.list:
         return _list_scenes()
+    if args.name in scenes.problem_names() and not args.forward:
+        return demo_solve(args.name, out=args.out, small=args.small, seed=args.seed)
     return demo(args.name, out=args.out, small=args.small, seed=args.seed)
 
 
@@ -65,8 +67,10 @@ def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
     parser.add_argument("--version", action="version", version=f"aerodiff {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     demo_parser = commands.add_parser(
-        "demo", help="simulate a built-in scene and write pictures and a summary",
-        description="Simulate a built-in scene; write trajectories.png and summary.json.",
+        "demo", help="solve or simulate a built-in scene and write pictures and a report",
+        description="Solve a built-in design problem (cyclone_bin, slide, path: write "
+        "trajectories.png before/after and report.json) or simulate a built-in scene (write "
+        "trajectories.png and summary.json).",
     )
     demo_parser.add_argument(
         "name", nargs="?", default=DEFAULT_DEMO, metavar="NAME",
@@ -79,6 +83,8 @@ def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
     demo_parser.add_argument("--seed", type=int, default=0, metavar="N",
                              help="random seed of the scene's bodies (default 0)")
     demo_parser.add_argument("--list", action="store_true", help="list the built-in scenes")
+    demo_parser.add_argument("--forward", action="store_true",
+                             help="only simulate a design problem's initial design, no solve")
     solve_parser = commands.add_parser(
         "solve", help="solve a scene file's design problem; write the solved scene and a report",
         description="Solve the design problem of a TOML scene file (see aerodiff.io); write "
@@ -175,6 +181,50 @@ def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool
     summary_path.write_text(_json(summary) + "\n")
     _say("done." if ok else "the simulation did not succeed: see summary.json")
     return 0 if ok else 1
+
+
+def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
+               small: bool = False, seed: int = 0) -> int:
+    """Solve the built-in design problem ``name`` (:func:`aerodiff.scenes.problem`) from its
+    rough initial design, showing progress; write ``trajectories.png`` (before and after)
+    and ``report.json`` (targets met before, after and on held-out bodies, parameters,
+    statistics, history) into ``out`` (default ``./aerodiff-out/NAME``). Returns 0 once the
+    files are written (the report says how well the design meets its targets)."""
+    from . import __version__
+    from .design.solve import solve as solve_design
+
+    out = Path("aerodiff-out") / name if out is None else Path(out)
+    _say(f"aerodiff {__version__}: demo {name!r} (a design problem, solved): "
+         f"{scenes.describe(name)}")
+    _say(f"building the problem ({'small' if small else 'full'} size, seed {seed}) ...")
+    problem = scenes.problem(name, small=small, seed=seed)
+    _say("  targets: " + "; ".join(t.label for t in problem.targets))
+    _say(f"  free: {', '.join(problem.free.names)}")
+    t0 = time.perf_counter()
+    result = solve_design(problem.scene, problem.targets, problem.free,
+                          **problem.solve_kwargs(), verbose=True)
+    out.mkdir(parents=True, exist_ok=True)
+    png, report_path = out / "trajectories.png", out / "report.json"
+    _say(f"writing {png} and {report_path} ...")
+    _write_before_after(png, problem, result, name)
+    report = {
+        "scene": name,
+        "description": scenes.describe(name),
+        "aerodiff_version": __version__,
+        "seed": seed,
+        "small": small,
+        "result": {"outcome": result.result.name, "successful": result.result.successful,
+                   "message": result.message},
+        "targets": {"before": result.initial_report, "after": result.report,
+                    "holdout": result.holdout_report},
+        "parameters": {"before": result.initial_parameters, "after": result.parameters},
+        "stats": result.stats,
+        "history": result.history,
+        "wall_s": round(time.perf_counter() - t0, 3),
+    }
+    report_path.write_text(_json(_jsonable(report)) + "\n")
+    _say(f"done: {result.message}")
+    return 0
 
 
 def _fail(message: str) -> int:

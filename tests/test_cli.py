@@ -133,7 +133,7 @@ def test_help_and_default_scene():
     status, stdout, _ = run(["demo", "--help"])
     assert status == 0 and "--small" in stdout
     parser, _ = cli._parsers()
-    assert parser.parse_args(["demo"]).name == cli.DEFAULT_DEMO == "leaves"
+    assert parser.parse_args(["demo"]).name == cli.DEFAULT_DEMO == "cyclone_bin"
 
 
 def test_python_dash_m_aerodiff(monkeypatch, capsys):
@@ -209,7 +209,7 @@ def test_trajectories_refuses_bad_input(straight):
 # --- the README's promises -----------------------------------------------------------------
 
 ROOT = Path(__file__).resolve().parents[1]
-MAIN_JOB = "python3 -m pip install -e . && aerodiff demo leaves"
+MAIN_JOB = "python3 -m pip install -e . && aerodiff demo"
 TEST_JOB = 'python3 -m pip install -e ".[test]" && python3 -m pytest'
 
 
@@ -414,3 +414,16 @@ def test_solve_help_documents_the_exit_status():
     assert status == 0
     assert "--out" in stdout and "--max-steps" in stdout and "--quiet" in stdout
     assert "status 0" in stdout and "3: not solved" in stdout
+
+
+def test_demo_solves_a_design_problem(tmp_path, capsys):
+    """`aerodiff demo path --small` solves the built-in problem and writes its report."""
+    out = tmp_path / "path"
+    assert cli.main(["demo", "path", "--small", "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    before, after = report["targets"]["before"][0], report["targets"]["after"][0]
+    assert after["met"] > before["met"]
+    assert report["stats"]["iterations"] >= 1
+    image = matplotlib.image.imread(out / "trajectories.png")
+    assert image.std() > 0.01
+    assert "solve:" in capsys.readouterr().out
