@@ -529,7 +529,11 @@ class Capture(AbstractTarget):
             return self.region.contains(_at_times(traj.times, c, self.by))
         a, b, valid = _segments_to(traj.times, c, self.by)
         crossed = _crossed_disk(self.region, a, b, front_to_back=True)
-        return jnp.any(crossed & valid[:, None], axis=0)
+        # A body that was already behind the mouth within its radius (it went in through the
+        # bin's wall, which bodies pass through) is not captured by crossing it from inside.
+        inside = (self.region.height(a) < 0) & (self.region.radial_distance(a) < self.region.radius)
+        was_inside = jnp.cumsum(inside, axis=0) > 0
+        return jnp.any(crossed & ~was_inside & valid[:, None], axis=0)
 
 
 class Avoid(AbstractTarget):

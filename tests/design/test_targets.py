@@ -172,6 +172,17 @@ def test_capture_from_front_only_and_within_radius():
         atol=2e-6)
 
 
+def test_capture_does_not_count_a_body_that_was_already_inside():
+    # In through the bin's wall (behind the mouth, within the radius), up through the mouth
+    # and back down: that second crossing is from the front but does not capture it.
+    times = np.array([0.0, 1.0, 2.0])
+    c = np.array([[0.1, 0.0, -0.5], [0.1, 0.0, 0.5], [0.1, 0.0, -0.5]])[:, None]
+    assert not bool(met(Capture("leaves", MOUTH, by=2.0), traj(times, c))[0])
+    # the same last crossing, for a body that came from the front, captures it
+    c_front = np.array([[0.1, 0.0, 1.5], [0.1, 0.0, 0.5], [0.1, 0.0, -0.5]])[:, None]
+    assert bool(met(Capture("leaves", MOUTH, by=2.0), traj(times, c_front))[0])
+
+
 def test_capture_deadline_between_frames():
     # z = 0.75 - t crosses the mouth at t = 0.75 s, between the frames at 0 and 1 s.
     times = np.array([0.0, 1.0, 2.0])
