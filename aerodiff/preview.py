@@ -1,0 +1,262 @@
+"""Live preview: the paper's "simulate, preview, change" loop in a notebook.
+
+``Preview(scene, {"flow.cyclone.strength": (-10, 10)}, t1=4.0, dt=1/240)`` compiles one
+simulation of ``scene`` as a function of the chosen parameters, draws the flow's streamlines
+and the paths of a body group, and ``update(**values)`` re-simulates with new values (no
+recompile: the parameters are traced inputs) and redraws both in place. ``widget()`` wires
+ipywidgets sliders to ``update``.
+
+A parameter is named as for :func:`~aerodiff.free` (``flow.<group>.<field>``, ...), with an
+optional element index: ``"flow.wind.velocity[0]"`` is the x component of the wind only;
+without an index a slider's value fills the whole parameter (e.g. a group of one vortex).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Float
+
+from .design.free import _get, free
+from .scene import Scene
+from .scenes import stable_substeps
+from .sim import simulate
+
+_INDEX = re.compile(r"^(?P<name>[^\[\]]+)(\[(?P<index>[0-9, ]+)\])?$")
+
+# Incremented when the preview's simulation is traced (tests check that update() does not).
+_TRACES = {"count": 0}
+
+
+def _parse(name: str) -> tuple[str, tuple[int, ...] | None]:
+    m = _INDEX.match(name.strip())
+    if m is None:
+        raise ValueError(f"Preview: cannot read the parameter name {name!r} "
+                         "(expected e.g. 'flow.cyclone.strength' or 'flow.wind.velocity[0]')")
+    index = m.group("index")
+    return m.group("name"), (tuple(int(i) for i in index.split(",")) if index else None)
+
+
+def _set(scene: Scene, paths, indices, values) -> Scene:
+    """``scene`` with each parameter (or its indexed element) set to its slider value."""
+    old = tuple(_get(scene, p) for p in paths)
+    new = []
+    for o, idx, v in zip(old, indices, values, strict=True):
+        v = jnp.asarray(v, o.dtype)
+        new.append(jnp.full(jnp.shape(o), v, o.dtype) if idx is None else
+                   jnp.asarray(o).at[idx].set(v))
+    return eqx.tree_at(lambda s: tuple(_get(s, p) for p in paths), scene, replace=tuple(new))
+
+
+@eqx.filter_jit
+def _simulate_paths(scene: Scene, paths, indices, values, group: str, t1: float, dt: float,
+                    save_every: int, substeps: int):
+    _TRACES["count"] += 1
+    traj = simulate(_set(scene, paths, indices, values), t1, dt, save_every=save_every,
+                    substeps=substeps, checkpoint="none", check_stability=False, throw=False)
+    return traj[group].centroids, jnp.all(traj.finite)
+
+
+class Preview:
+    """Sliders for chosen parameters of a scene; each change re-simulates and redraws.
+
+    Arguments:
+        scene: the :class:`~aerodiff.Scene` (its values are the sliders' start).
+        params: ``{name: (lo, hi)}``: the parameters (see the module docstring) and their
+            slider ranges, in the parameter's units.
+        t1, dt: simulated time and frame step, s.
+        group: the body group whose paths are drawn.
+        save_every: frames kept for the paths.
+        substeps: integration steps per ``dt``; default the fewest that are stable for the
+            scene with every parameter at its initial value, all at ``lo`` and all at ``hi``.
+        plane, extent: the streamlines' plane and extent (see :func:`aerodiff.plot.streamlines`);
+            ``streamlines=False`` draws the paths only.
+        projection: the paths' view, ``"xz"``, ``"xy"`` or ``"yz"``.
+        resolution, density: the streamlines' grid and density (coarse and sparse: matplotlib's
+            streamplot is most of a redraw's time).
+        figsize: the figure's size in inches.
+
+    Attributes:
+        figure: the matplotlib Figure; ``ax_flow`` (None without streamlines) and
+            ``ax_paths`` its Axes; ``lines`` the path of each body (Line2D, gid
+            ``"preview:<group>:<b>"``).
+        values: the current parameter values; ``last_update_s``: the last update's wall time
+            (simulation and redraw), ``last_simulate_s`` the simulation's part.
+    """
+
+    def __init__(self, scene: Scene, params: dict[str, tuple[float, float]], t1: float,
+                 dt: float, *, group: str = "leaves", save_every: int = 4,
+                 substeps: int | None = None, plane="xy", extent=None, streamlines: bool = True,
+                 projection: str = "xz", resolution: int = 40, density: float = 0.6,
+                 figsize=(11, 4.5)):
+        import matplotlib.pyplot as plt
+
+        if not params:
+            raise ValueError("Preview: give at least one parameter, e.g. "
+                             "{'flow.cyclone.strength': (-10.0, 10.0)}")
+        if group not in scene.bodies:
+            raise ValueError(f"Preview: no body group {group!r}; the scene has "
+                             f"{sorted(scene.bodies)}")
+        if projection not in ("xz", "xy", "yz"):
+            raise ValueError(f"Preview: projection must be 'xz', 'xy' or 'yz', got {projection!r}")
+        self.names = tuple(params)
+        parsed = [_parse(n) for n in self.names]
+        fp = free(scene, *dict.fromkeys(base for base, _ in parsed))
+        by_name = {n: paths[0] for n, paths in zip(fp.names, fp.paths, strict=True)}
+        self._paths = tuple(by_name[base] for base, _ in parsed)
+        self._indices = tuple(idx for _, idx in parsed)
+        self.bounds = {}
+        self.values = {}
+        for name, path, idx in zip(self.names, self._paths, self._indices, strict=True):
+            lo, hi = (float(b) for b in params[name])
+            if not lo < hi:
+                raise ValueError(f"Preview: {name}: the range must have lo < hi, "
+                                 f"got {params[name]}")
+            current = np.asarray(_get(scene, path))
+            v0 = float(current[idx] if idx is not None else current.ravel()[0])
+            self.bounds[name] = (lo, hi)
+            self.values[name] = float(np.clip(v0, lo, hi))
+        self.scene = scene
+        self.group, self.t1, self.dt, self.save_every = group, t1, dt, save_every
+        if substeps is None:
+            corners = [self.values, {n: b[0] for n, b in self.bounds.items()},
+                       {n: b[1] for n, b in self.bounds.items()}]
+            substeps = max(stable_substeps(self._scene_at(c), dt) for c in corners)
+        self.substeps = substeps
+        self.plane, self.extent, self.resolution = plane, extent, resolution
+        self.density = density
+        self.projection = projection
+        self._axes_idx = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}[projection]
+
+        if streamlines:
+            self.figure, (self.ax_flow, self.ax_paths) = plt.subplots(1, 2, figsize=figsize)
+        else:
+            self.figure, self.ax_paths = plt.subplots(figsize=figsize)
+            self.ax_flow = None
+        centroids = self._simulate(self.values)
+        n = centroids.shape[1]
+        import matplotlib
+
+        colours = matplotlib.colormaps["viridis"](np.linspace(0.0, 0.9, max(n, 1)))
+        i, j = self._axes_idx
+        self.lines = [self.ax_paths.plot(centroids[:, b, i], centroids[:, b, j], lw=0.8,
+                                         color=colours[b], gid=f"preview:{group}:{b}")[0]
+                      for b in range(n)]
+        self.ax_paths.set_xlabel(f"{projection[0]} (m)")
+        self.ax_paths.set_ylabel(f"{projection[1]} (m)")
+        self._centroids = centroids
+        self._rescale()
+        self._draw_flow()
+        self._title()
+
+    def _scene_at(self, values: dict[str, float]) -> Scene:
+        return _set(self.scene, self._paths, self._indices,
+                    tuple(values[n] for n in self.names))
+
+    def _simulate(self, values: dict[str, float]) -> np.ndarray:
+        dtype = jnp.result_type(float)
+        vals = tuple(jnp.asarray(values[n], dtype) for n in self.names)
+        start = time.perf_counter()
+        centroids, finite = _simulate_paths(self.scene, self._paths, self._indices, vals,
+                                            self.group, self.t1, self.dt, self.save_every,
+                                            self.substeps)
+        centroids = np.asarray(centroids)
+        self.finite = bool(finite)
+        self.last_simulate_s = time.perf_counter() - start
+        return centroids
+
+    def _rescale(self):
+        i, j = self._axes_idx
+        pts = self._centroids[..., [i, j]].reshape(-1, 2)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if pts.size:
+            lo, hi = pts.min(0), pts.max(0)
+            pad = 0.05 * np.maximum(hi - lo, 1e-3)
+            self.ax_paths.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
+            self.ax_paths.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
+
+    def _draw_flow(self):
+        if self.ax_flow is None:
+            return
+        from . import plot
+
+        self.ax_flow.clear()
+        plot.streamlines(self._scene_at(self.values).flow, self.plane, self.extent,
+                         ax=self.ax_flow, colorbar=False, stagnation=False, labels=False,
+                         resolution=self.resolution, density=self.density, title="")
+
+    def _title(self):
+        text = ", ".join(f"{n} = {v:.3g}" for n, v in self.values.items())
+        warn = "" if self.finite else "  (non-finite!)"
+        self.ax_paths.set_title(f"{self.group}: {text}{warn}", fontsize="small")
+
+    def update(self, **values: float) -> float:
+        """Set parameters by name (keyword names with dots are passed as ``**{name: v}``),
+        re-simulate and redraw in place. Values are clipped to the sliders' ranges.
+
+        Returns:
+            The wall time of the update in s (simulation, redraw and canvas draw).
+        """
+        start = time.perf_counter()
+        for name, v in values.items():
+            if name not in self.values:
+                raise ValueError(f"Preview.update: unknown parameter {name!r}; the preview has "
+                                 f"{list(self.names)}")
+            lo, hi = self.bounds[name]
+            self.values[name] = float(np.clip(float(v), lo, hi))
+        self._centroids = self._simulate(self.values)
+        i, j = self._axes_idx
+        for b, line in enumerate(self.lines):
+            line.set_data(self._centroids[:, b, i], self._centroids[:, b, j])
+        self._rescale()
+        self._draw_flow()
+        self._title()
+        self.figure.canvas.draw_idle()
+        self.last_update_s = time.perf_counter() - start
+        return self.last_update_s
+
+    @property
+    def centroids(self) -> Float[np.ndarray, "F B 3"]:
+        """The drawn paths' centroids (frames, bodies, xyz) in m."""
+        return self._centroids
+
+    def widget(self, steps: int = 100):
+        """An ipywidgets VBox: one FloatSlider per parameter (``steps`` steps over its range),
+        each calling :meth:`update`, above the figure (shown through an Output widget)."""
+        try:
+            import ipywidgets as widgets
+        except ImportError as e:  # pragma: no cover - depends on the environment
+            raise ImportError("Preview.widget needs ipywidgets: pip install ipywidgets") from e
+
+        sliders = []
+        for name in self.names:
+            lo, hi = self.bounds[name]
+            slider = widgets.FloatSlider(value=self.values[name], min=lo, max=hi,
+                                         step=(hi - lo) / steps, description=name,
+                                         continuous_update=False, readout_format=".3g",
+                                         style={"description_width": "initial"},
+                                         layout=widgets.Layout(width="95%"))
+            slider.observe(lambda change, n=name: self._on_change(n, change["new"]),
+                           names="value")
+            sliders.append(slider)
+        self._output = widgets.Output()
+        self._show()
+        return widgets.VBox([*sliders, self._output])
+
+    def _on_change(self, name: str, value: float):
+        self.update(**{name: value})
+        self._show()
+
+    def _show(self):
+        from IPython.display import display
+
+        with self._output:
+            self._output.clear_output(wait=True)
+            display(self.figure)
+
+
+__all__ = ["Preview"]
