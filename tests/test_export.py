@@ -462,33 +462,8 @@ def test_gltf_without_pygltflib_names_the_extra(traj, tmp_path, monkeypatch):
 # dt = 1/120 s, so semi-implicit Euler gives exactly x_n = x_0 + U dt (n - q (1 - q^n) / (1 - q))
 # with q = 2/3. At 30 fps frame k is step n = 4 k, a saved frame (the solve saves every 1, 2
 # or 4 steps), so the export must equal the closed form there.
-SOLVE_TOML = """
-gravity = [0.0, 0.0, 0.0]
-
-[flow.wind]
-kind = "Uniform"
-velocity = [0.5, 0.0, 0.0]
-
-[bodies.dust]
-kind = "particles"
-positions = [[0.0, 0.0, 1.0], [0.0, 0.2, 1.0], [0.0, -0.2, 1.0]]
-mass = 1e-3
-drag = 4e-2
-
-[[targets]]
-kind = "keyframe"
-bodies = "dust"
-time = 0.5
-region = {sphere = {centre = [1.0, 0.0, 1.0], radius = 0.3}}
-
-[free]
-names = ["flow.wind.velocity"]
-
-[solve]
-t1 = 0.5
-dt = 0.008333333333333333
-max_steps = 20
-"""
+# the solve problem of the command-line tests (its held-out bodies do not affect the export)
+from tests.test_cli import SOLVE_TOML  # noqa: E402
 
 
 def test_cli_solve_export(tmp_path):
