@@ -258,8 +258,8 @@ def solve(
         # optimistix keeps the auxiliary output of the accepted iterate new_y in its state
         return new_y, new_dynamic, new_state.aux, terminate, result
 
-    totals = [sum(t.met(tr).shape[0] for tr in ([initial] * (1 + len(ensemble or ()))))
-              for t in targets]
+    members_count = 1 + len(ensemble or ())
+    totals = [t.met(initial).shape[0] * members_count for t in targets]
     history: list[dict[str, Any]] = []
     best_y, best_loss = y0, math.inf
     outcome = Outcome.max_steps
