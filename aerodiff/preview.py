@@ -3,8 +3,9 @@
 ``Preview(scene, {"flow.cyclone.strength": (-10, 10)}, t1=4.0, dt=1/240)`` compiles one
 simulation of ``scene`` as a function of the chosen parameters, draws the flow's streamlines
 and the paths of a body group, and ``update(**values)`` re-simulates with new values (no
-recompile: the parameters are traced inputs) and redraws both in place. ``widget()`` wires
-ipywidgets sliders to ``update``.
+recompile: the parameters are traced inputs) and redraws both in place (the streamlines are
+traced by a compiled function too, so a change costs no matplotlib ``streamplot``).
+``widget()`` wires ipywidgets sliders to ``update``.
 
 A parameter is named as for :func:`~aerodiff.free` (``flow.<group>.<field>``, ...), with an
 optional element index: ``"flow.wind.velocity[0]"`` is the x component of the wind only;
@@ -17,6 +18,7 @@ import re
 import time
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
@@ -53,6 +55,48 @@ def _set(scene: Scene, paths, indices, values) -> Scene:
 
 
 @eqx.filter_jit
+def _flow_lines(scene: Scene, paths, indices, values, base, e1, e2, seeds, extent, ds,
+                steps: int):
+    """Streamlines of the flow at t = 0 on a plane, traced from ``seeds`` (S, 2) both ways.
+
+    Returns (points (S, 2 steps + 1, 2) in plane coordinates, NaN once a line leaves
+    ``extent``, and the speed |v| (m/s) at each point).
+    """
+    _TRACES["count"] += 1
+    flow = _set(scene, paths, indices, values).flow
+    t = jnp.zeros((), base.dtype)
+
+    def velocity(p):
+        x = base[None, :] + p[:, :1] * e1[None, :] + p[:, 1:] * e2[None, :]
+        v = flow.velocity(x, t)
+        return jnp.stack([v @ e1, v @ e2], -1), jnp.linalg.norm(v, axis=-1)
+
+    def tangent(p):
+        vin, _ = velocity(p)
+        # the in-plane direction, zero (not NaN) at a stagnation point
+        n2 = jnp.sum(vin * vin, -1, keepdims=True)
+        return vin * jnp.where(n2 > 0, jax.lax.rsqrt(jnp.where(n2 > 0, n2, 1.0)), 0.0)
+
+    lo = jnp.stack([extent[0], extent[2]])[None, :]
+    hi = jnp.stack([extent[1], extent[3]])[None, :]
+
+    def trace(sign):
+        def step(carry, _):
+            p, inside = carry
+            mid = p + 0.5 * sign * ds * tangent(p)  # midpoint rule: curves without spiralling out
+            p = p + sign * ds * tangent(mid)
+            inside = inside & jnp.all((p >= lo) & (p <= hi), -1)
+            return (p, inside), jnp.where(inside[:, None], p, jnp.nan)
+
+        _, out = jax.lax.scan(step, (seeds, jnp.ones(seeds.shape[0], bool)), None, steps)
+        return jnp.swapaxes(out, 0, 1)  # (S, steps, 2)
+
+    points = jnp.concatenate([trace(-1.0)[:, ::-1], seeds[:, None], trace(1.0)], 1)
+    _, speed = velocity(jnp.nan_to_num(points).reshape(-1, 2))
+    return points, speed.reshape(points.shape[:2])
+
+
+@eqx.filter_jit
 def _simulate_paths(scene: Scene, paths, indices, values, group: str, t1: float, dt: float,
                     save_every: int, substeps: int):
     _TRACES["count"] += 1
@@ -76,8 +120,10 @@ class Preview:
         plane, extent: the streamlines' plane and extent (see :func:`aerodiff.plot.streamlines`);
             ``streamlines=False`` draws the paths only.
         projection: the paths' view, ``"xz"``, ``"xy"`` or ``"yz"``.
-        resolution, density: the streamlines' grid and density (coarse and sparse: matplotlib's
-            streamplot is most of a redraw's time).
+        density: streamlines per unit of the extent's longer side, over 16. The preview traces
+            them in JAX (compiled once, like the simulation) from a grid of seeds, each a
+            streak 2.5 seed spacings long with an arrow head at its seed, instead of
+            matplotlib's ``streamplot``, which alone takes longer than a redraw may.
         figsize: the figure's size in inches.
 
     Attributes:
@@ -85,13 +131,14 @@ class Preview:
             ``ax_paths`` its Axes; ``lines`` the path of each body (Line2D, gid
             ``"preview:<group>:<b>"``).
         values: the current parameter values; ``last_update_s``: the last update's wall time
-            (simulation and redraw), ``last_simulate_s`` the simulation's part.
+            (simulation and redraw, not the canvas's rendering), ``last_simulate_s`` the
+            simulation's part.
     """
 
     def __init__(self, scene: Scene, params: dict[str, tuple[float, float]], t1: float,
                  dt: float, *, group: str = "leaves", save_every: int = 4,
                  substeps: int | None = None, plane="xy", extent=None, streamlines: bool = True,
-                 projection: str = "xz", resolution: int = 40, density: float = 0.6,
+                 projection: str = "xz", density: float = 0.7,
                  figsize=(11, 4.5)):
         import matplotlib.pyplot as plt
 
@@ -127,8 +174,7 @@ class Preview:
                        {n: b[1] for n, b in self.bounds.items()}]
             substeps = max(stable_substeps(self._scene_at(c), dt) for c in corners)
         self.substeps = substeps
-        self.plane, self.extent, self.resolution = plane, extent, resolution
-        self.density = density
+        self.plane, self.density = plane, density
         self.projection = projection
         self._axes_idx = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}[projection]
 
@@ -150,7 +196,9 @@ class Preview:
         self.ax_paths.set_ylabel(f"{projection[1]} (m)")
         self._centroids = centroids
         self._rescale()
-        self._draw_flow()
+        if self.ax_flow is not None:
+            self._init_flow(plane, extent, density)
+        self._update_flow()
         self._title()
 
     def _scene_at(self, values: dict[str, float]) -> Scene:
@@ -179,15 +227,106 @@ class Preview:
             self.ax_paths.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
             self.ax_paths.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
 
-    def _draw_flow(self):
-        if self.ax_flow is None:
-            return
+    def _init_flow(self, plane, extent, density: float):
+        from matplotlib.collections import LineCollection
+
         from . import plot
 
-        self.ax_flow.clear()
-        plot.streamlines(self._scene_at(self.values).flow, self.plane, self.extent,
-                         ax=self.ax_flow, colorbar=False, stagnation=False, labels=False,
-                         resolution=self.resolution, density=self.density, title="")
+        self._base, self._e1, self._e2, labels = plot._plane_frame(plane)
+        self._n = np.cross(self._e1, self._e2)
+        flow = self._scene_at(self.values).flow
+        points = plot._primitive_points(flow, self._base, self._e1, self._e2, 0.0)
+        self.extent = (plot._default_extent(points, self._e1, self._e2) if extent is None
+                       else plot._check_extent(extent))
+        u0, u1, w0, w1 = self.extent
+        spacing = max(u1 - u0, w1 - w0) / max(4, round(16 * density))
+        gu = np.arange(u0 + spacing / 2, u1, spacing)
+        gw = np.arange(w0 + spacing / 2, w1, spacing)
+        uu, ww = np.meshgrid(gu, gw)
+        dtype = jnp.result_type(float)
+        self._seeds = jnp.asarray(np.stack([uu.ravel(), ww.ravel()], -1), dtype)
+        # each line runs 1.25 seed spacings either way: the field reads as evenly spaced streaks
+        self._line_steps, self._ds = 6, 1.25 * spacing / 6
+        self._stream = LineCollection([], cmap="viridis", linewidths=1.0, gid="streamlines",
+                                      zorder=2)
+        self.ax_flow.add_collection(self._stream)
+        self._arrows = None
+        self._glyphs: list = []
+        ax = self.ax_flow
+        ax.set_xlim(u0, u1)
+        ax.set_ylim(w0, w1)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.set_title("streamlines at t = 0 (colour: speed)", fontsize="small")
+        self._spacing = spacing
+
+    def _update_flow(self):
+        if self.ax_flow is None:
+            return
+        dtype = jnp.result_type(float)
+        vals = tuple(jnp.asarray(self.values[n], dtype) for n in self.names)
+        pts, speed = _flow_lines(self.scene, self._paths, self._indices, vals,
+                                 *(jnp.asarray(v, dtype) for v in (self._base, self._e1,
+                                                                    self._e2)),
+                                 self._seeds, jnp.asarray(self.extent, dtype),
+                                 jnp.asarray(self._ds, dtype), self._line_steps)
+        pts, speed = np.asarray(pts), np.asarray(speed)
+        seg = np.stack([pts[:, :-1], pts[:, 1:]], 2).reshape(-1, 2, 2)
+        colour = 0.5 * (speed[:, :-1] + speed[:, 1:]).ravel()
+        keep = np.all(np.isfinite(seg), axis=(1, 2))
+        self._stream.set_segments(seg[keep])
+        self._stream.set_array(colour[keep])
+        top = float(np.percentile(colour[keep], 98)) if keep.any() else 1.0
+        self._stream.set_clim(0.0, top or 1.0)
+        # an arrow head on each line at its seed, in the direction of the flow
+        mid = self._line_steps
+        direction = np.nan_to_num(pts[:, mid + 1] - pts[:, mid])
+        norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+        direction = np.where(norm > 0, direction / np.where(norm > 0, norm, 1.0), 0.0)
+        seeds = np.asarray(self._seeds)
+        if self._arrows is None:
+            self._arrows = self.ax_flow.quiver(
+                seeds[:, 0], seeds[:, 1], direction[:, 0], direction[:, 1], angles="xy",
+                scale_units="xy", scale=1.0 / (0.3 * self._spacing), pivot="mid", width=0.004,
+                headwidth=4, headlength=5, headaxislength=4.5, color="0.25", zorder=3,
+                gid="streamline-arrows")
+        else:
+            self._arrows.set_UVC(direction[:, 0], direction[:, 1])
+        self._draw_glyphs()
+
+    def _draw_glyphs(self):
+        """One marker per primitive where it meets the plane (sources, sinks, vortices and
+        doublets as in :func:`aerodiff.plot.streamlines`, lighter to draw)."""
+        from . import plot
+
+        for artist in self._glyphs:
+            artist.remove()
+        self._glyphs = []
+        flow = self._scene_at(self.values).flow
+        u0, u1, w0, w1 = self.extent
+        for name, k, g, p in plot._primitive_points(flow, self._base, self._e1, self._e2, 0.0):
+            uv = (float(p @ self._e1), float(p @ self._e2))
+            if not (u0 <= uv[0] <= u1 and w0 <= uv[1] <= w1):
+                continue
+            kind = plot._glyph_kind(g, k, 0.0)
+            base_kind = kind.removeprefix("point-")
+            if base_kind in ("vortex", "spiral"):
+                b = float(np.asarray(plot.evaluate(g.strength, 0.0))[k])
+                axis = np.asarray(g._geometry(0.0)[1], float)[k]
+                marker = (r"$\circlearrowleft$" if b * (axis @ self._n) >= 0
+                          else r"$\circlearrowright$")
+            else:
+                marker = {"source": r"$\oplus$", "sink": r"$\ominus$",
+                          "doublet": r"$\pm$"}.get(base_kind, "*")
+            colour = plot._GLYPH_COLOURS[base_kind]
+            gid = f"glyph:{kind}:{name}:{k}"
+            self._glyphs += self.ax_flow.plot(*uv, marker=marker, ms=16, color=colour,
+                                              gid=gid, zorder=6, linestyle="none")
+            text = name if g.size == 1 else f"{name}[{k}]"
+            self._glyphs.append(self.ax_flow.text(
+                uv[0] + 0.4 * self._spacing, uv[1] + 0.4 * self._spacing, text, fontsize=7,
+                color=colour, gid=gid, zorder=7, clip_on=True))
 
     def _title(self):
         text = ", ".join(f"{n} = {v:.3g}" for n, v in self.values.items())
@@ -199,7 +338,9 @@ class Preview:
         re-simulate and redraw in place. Values are clipped to the sliders' ranges.
 
         Returns:
-            The wall time of the update in s (simulation, redraw and canvas draw).
+            The wall time of the update in s: the simulation and the artists' update (and
+            for an interactive canvas, e.g. ipympl, the request to redraw; an inline figure
+            renders when it is shown).
         """
         start = time.perf_counter()
         for name, v in values.items():
@@ -213,9 +354,14 @@ class Preview:
         for b, line in enumerate(self.lines):
             line.set_data(self._centroids[:, b, i], self._centroids[:, b, j])
         self._rescale()
-        self._draw_flow()
+        self._update_flow()
         self._title()
-        self.figure.canvas.draw_idle()
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        # A plain Agg canvas (the inline backend) renders when the figure is shown; drawing
+        # here too would render every change twice.
+        if type(self.figure.canvas) is not FigureCanvasAgg:
+            self.figure.canvas.draw_idle()
         self.last_update_s = time.perf_counter() - start
         return self.last_update_s
 

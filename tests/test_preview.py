@@ -33,7 +33,7 @@ def pv():
                         np.zeros(1, np.float32))
     p = preview.Preview(scene, {"flow.swirl.strength": (-3.0, 3.0),
                                 "flow.wind.velocity[0]": (0.5, 4.0)},
-                        T1, DT, group="dust", save_every=5, substeps=2, resolution=24)
+                        T1, DT, group="dust", save_every=5, substeps=2)
     return p, scene, x0
 
 
@@ -108,3 +108,30 @@ def test_widget_has_a_slider_per_parameter(pv):
     assert p.values["flow.wind.velocity[0]"] == pytest.approx(1.0)
     assert preview._TRACES["count"] == traces
     assert np.abs(_line_xy(p) - before).max() > 0.05
+
+
+def test_streamlines_follow_the_flow_and_redraw_in_place(pv):
+    p, scene, _ = pv
+    p.update(**{"flow.swirl.strength": 2.0, "flow.wind.velocity[0]": 1.0})
+    stream = [c for c in p.ax_flow.collections if c.get_gid() == "streamlines"]
+    assert len(stream) == 1
+    seg = np.asarray(stream[0].get_segments())  # (S, 2, 2) in the xy plane
+    assert len(seg) > 100
+    mid = 0.5 * (seg[:, 0] + seg[:, 1])
+    want_scene = eqx.tree_at(
+        lambda s: (s.flow.groups["swirl"].strength, s.flow.groups["wind"].velocity), scene,
+        (np.array([2.0], np.float32), np.array([1.0, 0.0, 0.0], np.float32)))
+    v = np.asarray(want_scene.flow.velocity(np.concatenate([mid, np.zeros((len(mid), 1))], 1)
+                                            .astype(np.float32), 0.0))[:, :2]
+    d = seg[:, 1] - seg[:, 0]
+    cos = np.sum(d * v, 1) / (np.linalg.norm(d, axis=1) * np.linalg.norm(v, axis=1))
+    assert np.median(cos) > 0.999 and cos.min() > 0.9  # along the flow, in its sense
+    colours = np.asarray(stream[0].get_array())
+    np.testing.assert_allclose(np.median(colours), np.median(np.linalg.norm(v, axis=1)),
+                               rtol=0.05)
+    # the same artists, updated: one arrow head per seed, one glyph (marker and label)
+    assert len(p.ax_flow.collections) == 2
+    assert [a.get_gid() for a in p.ax_flow.lines] == ["glyph:vortex:swirl:0"]
+    p.update(**{"flow.swirl.strength": -2.0})
+    assert [a.get_gid() for a in p.ax_flow.lines] == ["glyph:vortex:swirl:0"]
+    assert p.ax_flow.lines[0].get_marker() == r"$\circlearrowright$"
