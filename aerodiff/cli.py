@@ -1,7 +1,9 @@
 """The ``aerodiff`` command (also ``python -m aerodiff``).
 
-``aerodiff demo [NAME]`` simulates a built-in scene (:mod:`aerodiff.scenes`) and writes a
-picture of the bodies' paths (``trajectories.png``) and a summary (``summary.json``).
+``aerodiff demo [NAME]`` solves a built-in design problem, or simulates a built-in scene
+(:mod:`aerodiff.scenes`), and writes a picture of the bodies' paths (``trajectories.png``),
+a report (``report.json``, or ``summary.json`` for a forward scene) and an animation of the
+(solved) scene (``animation.gif``, unless ``--no-animation``).
 
 ``aerodiff solve scene.toml --out DIR`` solves the design problem of a scene file
 (:mod:`aerodiff.io`) and writes the solved scene (``solved.toml``), a report
@@ -53,8 +55,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.list:
         return _list_scenes()
     if args.name in scenes.problem_names() and not args.forward:
-        return demo_solve(args.name, out=args.out, small=args.small, seed=args.seed)
-    return demo(args.name, out=args.out, small=args.small, seed=args.seed)
+        return demo_solve(args.name, out=args.out, small=args.small, seed=args.seed,
+                          animation=not args.no_animation)
+    return demo(args.name, out=args.out, small=args.small, seed=args.seed,
+                animation=not args.no_animation)
 
 
 def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
@@ -85,6 +89,8 @@ def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
     demo_parser.add_argument("--list", action="store_true", help="list the built-in scenes")
     demo_parser.add_argument("--forward", action="store_true",
                              help="only simulate a design problem's initial design, no solve")
+    demo_parser.add_argument("--no-animation", action="store_true",
+                             help="do not write animation.gif")
     solve_parser = commands.add_parser(
         "solve", help="solve a scene file's design problem; write the solved scene and a report",
         description="Solve the design problem of a TOML scene file (see aerodiff.io); write "
@@ -121,10 +127,11 @@ def _say(text: str) -> None:
 
 
 def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool = False,
-         seed: int = 0) -> int:
-    """Simulate the built-in scene ``name``; write ``trajectories.png`` and ``summary.json``
-    into ``out`` (default ``./aerodiff-out/NAME``). Returns 0 on success, 1 if the run
-    turned non-finite (the files are written either way)."""
+         seed: int = 0, animation: bool = True) -> int:
+    """Simulate the built-in scene ``name``; write ``trajectories.png``, ``summary.json``
+    and (unless ``animation=False``) ``animation.gif`` into ``out`` (default
+    ``./aerodiff-out/NAME``). Returns 0 on success, 1 if the run turned non-finite (the
+    files are written either way)."""
     from . import __version__
     from .sim import RESULTS, simulate
 
@@ -179,17 +186,20 @@ def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool
         "result": {"successful": ok, "message": RESULTS[traj.result] or "successful"},
     }
     summary_path.write_text(_json(summary) + "\n")
+    if animation and ok:
+        _write_animation(out / "animation.gif", traj, scene, (), small)
     _say("done." if ok else "the simulation did not succeed: see summary.json")
     return 0 if ok else 1
 
 
 def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
-               small: bool = False, seed: int = 0) -> int:
+               small: bool = False, seed: int = 0, animation: bool = True) -> int:
     """Solve the built-in design problem ``name`` (:func:`aerodiff.scenes.problem`) from its
-    rough initial design, showing progress; write ``trajectories.png`` (before and after)
-    and ``report.json`` (targets met before, after and on held-out bodies, parameters,
-    statistics, history) into ``out`` (default ``./aerodiff-out/NAME``). Returns 0 once the
-    files are written (the report says how well the design meets its targets)."""
+    rough initial design, showing progress; write ``trajectories.png`` (before and after),
+    ``report.json`` (targets met before, after and on held-out bodies, parameters,
+    statistics, history) and (unless ``animation=False``) ``animation.gif`` (the solved
+    design, its targets drawn) into ``out`` (default ``./aerodiff-out/NAME``). Returns 0
+    once the files are written (the report says how well the design meets its targets)."""
     from . import __version__
     from .design.solve import solve as solve_design
 
@@ -223,8 +233,30 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
         "wall_s": round(time.perf_counter() - t0, 3),
     }
     report_path.write_text(_json(_jsonable(report)) + "\n")
+    if animation:
+        _write_animation(out / "animation.gif", result.trajectory, result.scene,
+                         problem.targets, small)
     _say(f"done: {result.message}")
     return 0
+
+
+ANIMATION_FPS = 12.0
+"""Frame rate of the demo's ``animation.gif`` (low: a GIF of a few seconds stays small)."""
+
+
+def _write_animation(path: Path, traj, scene, targets, small: bool) -> None:
+    """The first body group of ``traj`` seen from the side (x-z), with the targets' regions:
+    leaves as shaded triangles, particles as dots, each with its path so far."""
+    from . import plot
+
+    group = next(iter(scene.bodies))
+    duration = float(np.asarray(traj.times)[-1] - np.asarray(traj.times)[0])
+    frames = max(2, round(duration * (4.0 if small else ANIMATION_FPS)) + 1)
+    _say(f"writing {path} ({frames} frames) ...")
+    ground = scene.ground if scene.ground is not None else None
+    plot.animate(traj, group, path, fps=ANIMATION_FPS, frames=frames, size=(7.0, 3.0), dpi=72,
+                 projection="xz",
+                 targets=list(targets) or None, ground=ground, progress=True)
 
 
 def _fail(message: str) -> int:

@@ -569,8 +569,10 @@ def path_problem(n: int | None = None, seed: int = 0, small: bool = False,
 
     Target: ``Path("leaves", PATH_POINTS[1:], PATH_TIMES[1:], tolerance=0.25)`` (four timed
     key points after the start). Free: the attractor's keyframe times (its timing; the
-    keyframe positions stay where the animator put them) and its strength (within -30 to
-    -1 m^3/s). The held-out bodies are of seed ``seed + 1``.
+    keyframe positions stay where the animator put them), kept in order within 0.25 s of the
+    scene's span (-0.25 to 3.25 s: the first and last keyframes sit on the span's ends, and a
+    bound must contain them strictly), and its strength (within -30 to -1 m^3/s). The held-out
+    bodies are of seed ``seed + 1``.
 
     Arguments:
         n, seed, small, body: as for :func:`path`.
@@ -578,7 +580,8 @@ def path_problem(n: int | None = None, seed: int = 0, small: bool = False,
     """
     scene, settings = path(n=n, seed=seed, small=small, body=body)
     held_out, _ = path(n=n, seed=seed + 1, small=small, body=body)
-    bounds = {"flow.attractor.strength": (-30.0, -1.0)}
+    bounds = {"flow.attractor.strength": (-30.0, -1.0),
+              "flow.attractor.centre.times": (-0.25, settings.t1 + 0.25)}
     strongest = eqx.tree_at(lambda s: s.flow.groups["attractor"].strength, scene,
                             jnp.array([-30.0]))
     return Problem(

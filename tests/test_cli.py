@@ -62,6 +62,27 @@ def test_demo_writes_a_real_picture(demo):
     assert png.stat().st_size < 200_000
 
 
+def _gif_frames(path):
+    from PIL import Image
+
+    with Image.open(path) as im:
+        frames = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("RGB"), float) / 255.0)
+    return frames
+
+
+def test_demo_writes_an_animation_of_the_scene(demo, summary):
+    # small: 4 frames per simulated second (the full size is 12 fps)
+    frames = _gif_frames(demo[3] / "animation.gif")
+    duration = summary["simulation"]["t1"]
+    assert len(frames) == round(duration * 4) + 1
+    assert all(f.std() > 0.02 for f in frames)  # not blank
+    assert np.abs(frames[-1] - frames[0]).max() > 0.2  # the leaves moved
+    assert "animation.gif" in demo[1]
+
+
 def test_summary_has_the_scene_settings_and_results(summary):
     assert summary["scene"] == "leaves" and summary["small"] is True and summary["seed"] == 0
     simulation = summary["simulation"]
@@ -222,11 +243,22 @@ def test_readme_gives_two_set_up_commands_and_ci_runs_the_test_one_verbatim():
     assert "ruff check ." in ci
 
 
-def test_readme_picture_is_committed_and_small():
-    assert "docs/demo-leaves.png" in (ROOT / "README.md").read_text()
-    png = ROOT / "docs" / "demo-leaves.png"
+@pytest.mark.parametrize("name", ["demo-leaves.png", "demo-cyclone-bin.png",
+                                  "notebook-rankine-half-body.png"])
+def test_readme_pictures_are_committed_and_small(name):
+    assert f"docs/{name}" in (ROOT / "README.md").read_text()
+    png = ROOT / "docs" / name
     assert 10_000 < png.stat().st_size < 200_000
     assert matplotlib.image.imread(png)[..., :3].std() > 0.05
+
+
+def test_readme_animation_is_the_demo_s_and_small():
+    assert "docs/demo-cyclone-bin.gif" in (ROOT / "README.md").read_text()
+    gif = ROOT / "docs" / "demo-cyclone-bin.gif"
+    assert gif.stat().st_size < 1_000_000
+    frames = _gif_frames(gif)
+    assert len(frames) == round(4.0 * cli.ANIMATION_FPS) + 1  # 4 s at the demo's rate
+    assert np.abs(frames[-1] - frames[0]).max() > 0.2
 
 
 # --- aerodiff solve scene.toml --------------------------------------------------------------
@@ -427,3 +459,12 @@ def test_demo_solves_a_design_problem(tmp_path, capsys):
     image = matplotlib.image.imread(out / "trajectories.png")
     assert image.std() > 0.01
     assert "solve:" in capsys.readouterr().out
+    frames = _gif_frames(out / "animation.gif")  # the solved design, 4 frames per second
+    assert len(frames) == round(scenes.get("path", small=True)[1].t1 * 4) + 1
+    assert np.abs(frames[-1] - frames[0]).max() > 0.2
+
+
+def test_demo_no_animation(tmp_path):
+    out = tmp_path / "slide"
+    assert cli.main(["demo", "leaves", "--small", "--no-animation", "--out", str(out)]) == 0
+    assert (out / "summary.json").is_file() and not (out / "animation.gif").exists()

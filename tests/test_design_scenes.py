@@ -282,6 +282,7 @@ def test_path_solve_retimes_the_attractor(path_solve):
     assert result.report[0]["met"] >= 5
     times = np.asarray(result.parameters["flow.attractor.centre.times"])
     assert np.all(np.diff(times) > 0)
+    assert -0.25 <= times[0] and times[-1] <= p.settings.t1 + 0.25  # the bounds hold
     start = np.asarray(result.initial_parameters["flow.attractor.centre.times"])
     for k in (1, 3):
         assert abs(times[k] - scenes.PATH_TIMES[k]) < abs(start[k] - scenes.PATH_TIMES[k]) - 0.05
