@@ -63,14 +63,33 @@ def forward_flops(n: int, m: int, t: int) -> float:
     return float(n) * t * (FLOPS_PER_PRIMITIVE * m + FLOPS_PER_PARTICLE_STEP)
 
 
-def peer_flow(theta):
-    """The peers' wind as an ``ad.Flow``: uniform + M line vortices + M line sinks (softened)."""
+FLOW_KINDS = ("pairs", "spiral")
+
+
+def peer_flow(theta, kind: str = "pairs"):
+    """The peers' wind as an ``ad.Flow``: uniform flow plus M coincident line vortex and line
+    sink pairs with the softened core.
+
+    ``kind="pairs"``: a ``LineVortex`` group and a ``LineSource`` group (two primitives per
+    pair, as the peers' scene states it); ``kind="spiral"``: one ``SpiralVortex`` group,
+    aerodiff's primitive for a vortex and a source on the same line (the paper's cyclone).
+    The same field either way; the spiral shares the pair's geometry and core.
+    """
     import aerodiff as ad
 
+    if kind not in FLOW_KINDS:
+        raise ValueError(f"peer_flow: kind must be one of {FLOW_KINDS}, got {kind!r}")
     theta = np.asarray(theta, np.float32)
     m = (theta.shape[0] - 2) // 4
     prim = theta[2:].reshape(m, 4)
     centre = np.stack([prim[:, 0], prim[:, 1], np.zeros(m, np.float32)], 1)
+    if kind == "spiral":
+        return ad.Flow(
+            wind=ad.Uniform(velocity=np.array([theta[0], theta[1], 0.0], np.float32)),
+            pairs=ad.SpiralVortex(centre=centre, strength=prim[:, 3],
+                                  source_strength=prim[:, 2], core_radius=RC,
+                                  profile="softened"),
+        )
     return ad.Flow(
         wind=ad.Uniform(velocity=np.array([theta[0], theta[1], 0.0], np.float32)),
         vortices=ad.LineVortex(centre=centre, strength=prim[:, 3], core_radius=RC,
@@ -80,12 +99,12 @@ def peer_flow(theta):
     )
 
 
-def peer_scene(n: int, m: int, seed: int = 0):
-    """The peer scene: ``peer_flow(default_theta(m))`` and N particles named ``dust``."""
+def peer_scene(n: int, m: int, seed: int = 0, kind: str = "pairs"):
+    """The peer scene: ``peer_flow(default_theta(m), kind)`` and N particles named ``dust``."""
     import aerodiff as ad
 
     dust = ad.Particles(positions=initial_positions(n, seed), mass=MASS, drag=ALPHA)
-    return ad.Scene(peer_flow(default_theta(m)), {"dust": dust}, gravity=GRAVITY)
+    return ad.Scene(peer_flow(default_theta(m), kind), {"dust": dust}, gravity=GRAVITY)
 
 
 def flow_grad_to_theta(g) -> np.ndarray:
@@ -95,10 +114,15 @@ def flow_grad_to_theta(g) -> np.ndarray:
     derivative is the sum of the two groups' centre derivatives.
     """
     gu = np.asarray(g.groups["wind"].velocity, np.float64)
-    gv, gs = g.groups["vortices"], g.groups["sinks"]
-    gc = np.asarray(gv.centre, np.float64) + np.asarray(gs.centre, np.float64)
-    prim = np.stack([gc[:, 0], gc[:, 1], np.asarray(gs.strength, np.float64),
-                     np.asarray(gv.strength, np.float64)], 1)
+    if "pairs" in g.groups:  # one SpiralVortex
+        gp = g.groups["pairs"]
+        gc = np.asarray(gp.centre, np.float64)
+        a, b = np.asarray(gp.source_strength, np.float64), np.asarray(gp.strength, np.float64)
+    else:
+        gv, gs = g.groups["vortices"], g.groups["sinks"]
+        gc = np.asarray(gv.centre, np.float64) + np.asarray(gs.centre, np.float64)
+        a, b = np.asarray(gs.strength, np.float64), np.asarray(gv.strength, np.float64)
+    prim = np.stack([gc[:, 0], gc[:, 1], a, b], 1)
     return np.concatenate([gu[:2], prim.ravel()])
 
 

@@ -8,9 +8,13 @@ The scene (``_common.peer_scene``) is built through aerodiff's public API only. 
 measurement runs in a fresh subprocess, one at a time: a warm-up call (it compiles), then
 ``--repeats`` timed calls; the median is reported and compile_s = first call - median.
 
-aerodiff rows, for each ``simulate`` checkpoint mode (``--checkpoints``, default nested,step):
+aerodiff rows, for each variant (``--checkpoints``): ``simulate``'s checkpoint mode
+(nested, step), then optionally ``/spiral`` (the pairs as one SpiralVortex group instead of a
+LineVortex and a LineSource group) and ``/theta`` (differentiate only what the peers' theta
+holds: wind, centres, strengths; the core radii stay fixed, as the peers' constant rc):
   fwd  jitted loss(flow) (``eqx.filter_jit``; simulate traced inside, as the peers jit theirs)
   vg   jitted ``eqx.filter_value_and_grad`` of the loss w.r.t. every float leaf of the flow
+       (core radii included) or, with ``/theta``, w.r.t. the peers' parameters
 and once per size ``api``: a plain ``ad.simulate(scene, ...)`` call on a concrete scene
 (its Python checks, stability check and result check included) plus the loss.
 Peer rows (the peers' own ``Sim`` classes, through their ``run_all.py --worker bench``, run
@@ -42,7 +46,27 @@ WARP_BAR = {"fwd": 3.0, "vg": 2.0}
 
 
 # ----------------------------------------------------------------------------- worker
-def worker(kind: str, checkpoint: str, n: int, m: int, t: int, repeats: int) -> dict:
+def variant(name: str) -> tuple[str, str, bool]:
+    """``"step"``, ``"step/spiral"``, ``"step/spiral/theta"``, ...: (simulate's checkpoint
+    mode, the flow's kind, whether only the peers' theta parameters are differentiated)."""
+    checkpoint, *rest = name.split("/")
+    flows = [r for r in rest if r in C.FLOW_KINDS]
+    return checkpoint, (flows or ["pairs"])[0], "theta" in rest
+
+
+def theta_only(flow):
+    """(differentiated, fixed) parts of ``flow``: the core radii are fixed."""
+    import equinox as eqx
+    import jax
+
+    spec = jax.tree.map(eqx.is_inexact_array, flow)
+    spec = eqx.tree_at(lambda f: [g.core_radius for g in f.groups.values()
+                                  if hasattr(g, "core_radius")], spec,
+                       replace_fn=lambda _: False)
+    return eqx.partition(flow, spec)
+
+
+def worker(kind: str, name: str, n: int, m: int, t: int, repeats: int) -> dict:
     import equinox as eqx
     import jax
     import jax.numpy as jnp
@@ -50,9 +74,10 @@ def worker(kind: str, checkpoint: str, n: int, m: int, t: int, repeats: int) -> 
     import aerodiff as ad
 
     t0 = time.perf_counter()
-    scene = C.peer_scene(n, m)
+    checkpoint, flow, only_theta = variant(name)
+    scene = C.peer_scene(n, m, kind=flow)
     loss = C.final_state_loss(t, checkpoint)
-    res = dict(impl="aerodiff", mode=kind, checkpoint=checkpoint, N=n, M=m, T=t,
+    res = dict(impl="aerodiff", mode=kind, checkpoint=name, flow=flow, N=n, M=m, T=t,
                repeats=repeats, n_flow_params=C.float_leaves(scene.flow))
     if kind == "api":
         target = jnp.asarray(C.TARGET, jnp.float32)
@@ -66,6 +91,17 @@ def worker(kind: str, checkpoint: str, n: int, m: int, t: int, repeats: int) -> 
 
         def fn():
             return float(f(scene.flow, scene))
+    elif only_theta:
+        diff, fixed = theta_only(scene.flow)
+        res["n_flow_params"] = C.float_leaves(diff)
+
+        @eqx.filter_jit
+        def vg(diff, fixed, scene):
+            return eqx.filter_value_and_grad(lambda d: loss(eqx.combine(d, fixed), scene))(diff)
+
+        def fn():
+            value, g = jax.block_until_ready(vg(diff, fixed, scene))
+            return value, eqx.combine(g, jax.tree.map(jnp.zeros_like, fixed))
     else:
         vg = eqx.filter_jit(eqx.filter_value_and_grad(loss))
 
@@ -92,14 +128,14 @@ def worker(kind: str, checkpoint: str, n: int, m: int, t: int, repeats: int) -> 
     return res
 
 
-def worker_check(n: int, m: int, t: int) -> dict:
+def worker_check(n: int, m: int, t: int, flow: str = "pairs") -> dict:
     """Loss and theta-gradient at a small size (both checkpoint modes give the same)."""
     import equinox as eqx
 
-    scene = C.peer_scene(n, m)
+    scene = C.peer_scene(n, m, kind=flow)
     loss = C.final_state_loss(t, "nested")
     value, g = eqx.filter_jit(eqx.filter_value_and_grad(loss))(scene.flow, scene)
-    return dict(impl="aerodiff", N=n, M=m, T=t, loss_vg=float(value),
+    return dict(impl="aerodiff", flow=flow, N=n, M=m, T=t, loss_vg=float(value),
                 loss_fwd=float(eqx.filter_jit(loss)(scene.flow, scene)),
                 grad=C.flow_grad_to_theta(g).tolist())
 
@@ -138,17 +174,21 @@ def row_key(r):
 
 def check(runner: Runner, size) -> dict:
     n, m, t = size
-    C.log(f"check aerodiff {n},{m},{t}")
-    ours = runner.aerodiff("check", "nested", n, m, t, 0)
-    out = dict(N=n, M=m, T=t, aerodiff=ours)
-    if runner.peers and "error" not in ours:
+    out = dict(N=n, M=m, T=t)
+    ref = None
+    if runner.peers:
         C.log(f"check peers' jax {n},{m},{t}")
         ref = runner.peer("check", "jax", n, m, t)
         out["jax_ref"] = ref
-        if "error" not in ref:
-            out["loss_rel_vs_jax"] = abs(ours["loss_vg"] - ref["loss_vg"]) / abs(ref["loss_vg"])
-            out["grad_relinf_vs_jax"] = C.rel_inf(ours["grad"], ref["grad"])
-            out["pass"] = out["loss_rel_vs_jax"] < 1e-5 and out["grad_relinf_vs_jax"] < 1e-3
+    for flow in C.FLOW_KINDS:
+        C.log(f"check aerodiff ({flow}) {n},{m},{t}")
+        ours = runner.aerodiff("check", flow, n, m, t, 0)
+        row = dict(aerodiff=ours)
+        if ref is not None and "error" not in ref and "error" not in ours:
+            row["loss_rel_vs_jax"] = abs(ours["loss_vg"] - ref["loss_vg"]) / abs(ref["loss_vg"])
+            row["grad_relinf_vs_jax"] = C.rel_inf(ours["grad"], ref["grad"])
+            row["pass"] = row["loss_rel_vs_jax"] < 1e-5 and row["grad_relinf_vs_jax"] < 1e-3
+        out[flow] = row
     return out
 
 
@@ -159,7 +199,9 @@ def bench(runner: Runner, configs, checkpoints, repeats) -> list[dict]:
         plan = []
         for mode in ("fwd", "vg"):
             plan += [("peer", impl, mode) for impl, md in PEER_ROWS if md == mode]
-            plan += [("aerodiff", ck, mode) for ck in checkpoints]
+            # the forward pass has no parameters to choose: /theta only changes the gradient
+            plan += [("aerodiff", ck, mode) for ck in checkpoints
+                     if not (mode == "fwd" and variant(ck)[2])]
         plan.append(("aerodiff", checkpoints[0], "api"))
         for who, what, mode in plan:
             if who == "peer" and not runner.peers:
@@ -229,7 +271,11 @@ def main():
                     help="python with jax, warp-lang for the peers (default: this python)")
     ap.add_argument("--no-peers", action="store_true", help="time aerodiff only")
     ap.add_argument("--configs", nargs="*", help="N,M,T ... (default 1000,8,1000 10000,8,1000)")
-    ap.add_argument("--checkpoints", default="nested,step", help="simulate checkpoint modes")
+    ap.add_argument("--checkpoints",
+                    default="nested,step,nested/spiral,step/spiral,step/spiral/theta",
+                    help="aerodiff variants: simulate's checkpoint mode, then optionally /spiral "
+                    "(the pairs as one SpiralVortex group) and /theta (differentiate the "
+                    "peers' parameters only)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--check-size", default=",".join(map(str, CHECK_SIZE)), help="N,M,T")
     ap.add_argument("--no-check", action="store_true", help="skip the small-size agreement check")
@@ -244,7 +290,7 @@ def main():
     if a.worker:
         kind, *w = a.worker
         if kind == "check":
-            C.emit(worker_check(*map(int, w[1:4])))
+            C.emit(worker_check(*map(int, w[1:4]), flow=w[0]))
         else:
             C.emit(worker(kind, w[0], *map(int, w[1:5])))
         return
