@@ -101,7 +101,7 @@ def _advance(step, carry, n: int, chunk: int | None):
     if chunk is None or chunk >= n:
         return _scan(step, carry, n)
     q, r = divmod(n, chunk)
-    carry = _scan(jax.checkpoint(lambda c: _scan(step, c, chunk)), carry, q)
+    carry = _scan(jax.checkpoint(lambda c: _scan(step, c, chunk), prevent_cse=False), carry, q)
     return _scan(step, carry, r)
 
 
@@ -116,7 +116,8 @@ def _frames(frame, carry, n: int, block: int | None):
         return scan_frames(carry, n)
     q, r = divmod(n, block)
     carry, outs = jax.lax.scan(
-        lambda c, _: jax.checkpoint(lambda c: scan_frames(c, block))(c), carry, None, length=q
+        lambda c, _: jax.checkpoint(lambda c: scan_frames(c, block), prevent_cse=False)(c),
+        carry, None, length=q
     )
     outs = jax.tree.map(lambda a: a.reshape((q * block, *a.shape[2:])), outs)
     if r:
@@ -132,13 +133,42 @@ def _state_finite(state) -> Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(state)]))
 
 
+def _as_one_vector(tree):
+    """(flat, rebuild): the float arrays of ``tree`` as one vector, and ``rebuild(flat)``.
+
+    The scan's step reads the flow, ground and gravity from one vector, sliced inside the
+    step, rather than from dozens of small arrays captured by it: in reverse mode every
+    captured array gets its own cotangent accumulator in the backward loop, which
+    XLA:CPU's thunk scheduler overlaps poorly on two threads (value+gradient 1.16x slower on
+    the peers' benchmark; with one vector, one accumulator and the slices fuse away).
+    """
+    arrays, static = eqx.partition(tree, eqx.is_inexact_array)
+    leaves, treedef = jax.tree.flatten(arrays)
+    if not leaves:
+        return None, lambda flat: tree
+    dtype = jnp.result_type(*leaves)
+    shapes = [jnp.shape(a) for a in leaves]
+    sizes = [math.prod(sh) for sh in shapes]
+    flat = jnp.concatenate([jnp.ravel(a).astype(dtype) for a in leaves])
+    dtypes = [a.dtype for a in leaves]
+
+    def rebuild(flat):
+        out, start = [], 0
+        for sh, n, dt in zip(shapes, sizes, dtypes, strict=True):
+            out.append(flat[start:start + n].reshape(sh).astype(dt))
+            start += n
+        return eqx.combine(jax.tree.unflatten(treedef, out), static)
+
+    return flat, rebuild
+
+
 @eqx.filter_jit
 def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint: str):
     _TRACES["count"] += 1
-    gravity = scene.gravity
-    flow, ground = scene.flow, scene.ground
+    flat_params, rebuild = _as_one_vector((scene.flow, scene.ground, scene.gravity))
 
     def step(carry):
+        flow, ground, gravity = rebuild(flat_params)
         # The carry holds each coordinate as its own array: stacked (3, *S) carries make
         # XLA:CPU emit one concatenate loop that recomputes the shared flow terms for every
         # component (measured 7x slower); the bodies' stacks below are sliced away again.
@@ -147,21 +177,24 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
         new = {}
         for name, body in scene.bodies.items():
             xs, vs = state[name]
-            a = body.accelerations(xs, vs, flow.velocity_components(xs, t), gravity)
+            a = body.accelerations(xs, vs, flow.velocity_terms(xs, t), gravity)
             if ground is not None:
                 a = tuple(p + q for p, q in zip(a, ground.accelerations(xs, vs, h), strict=True))
             v_new = tuple(vs[j] + h * a[j] for j in range(3))
             new[name] = (tuple(xs[j] + h * v_new[j] for j in range(3)), v_new)
         return i + 1, new
 
+    # Every checkpoint below is the body of a scan, where the recomputation cannot be merged
+    # with the forward pass anyway: prevent_cse=False drops the optimisation barriers that
+    # otherwise cut XLA's fusions (value+gradient 10% faster on the peers' benchmark).
     n_steps = steps_per_frame * n_frames
     step_chunk = frame_block = None
     if checkpoint == "step":
-        step = jax.checkpoint(step)
+        step = jax.checkpoint(step, prevent_cse=False)
     elif checkpoint == "nested" and n_steps > 1:
         # Steps are checkpointed too: storing a whole chunk's intermediates for its adjoint
         # overflows the caches and ran 3x slower than recomputing each step once more.
-        step = jax.checkpoint(step)
+        step = jax.checkpoint(step, prevent_cse=False)
         chunk = max(1, math.isqrt(n_steps))
         if chunk >= steps_per_frame:
             frame_block = max(1, chunk // steps_per_frame)
@@ -178,7 +211,7 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
     _, (states, finite) = _frames(frame, carry0, n_frames, frame_block)
     states = jax.tree.map(lambda a0, a: jnp.concatenate([a0[None], a]), state0, states)
     finite = jnp.concatenate([_state_finite(state0)[None], finite])
-    times = jnp.arange(n_frames + 1, dtype=gravity.dtype) * (h * steps_per_frame)
+    times = jnp.arange(n_frames + 1, dtype=scene.gravity.dtype) * (h * steps_per_frame)
     bodies = {}
     for name, body in scene.bodies.items():
         x, v = (jnp.stack(c, axis=1) for c in states[name])  # (F, 3, *S)

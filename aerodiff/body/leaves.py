@@ -296,7 +296,8 @@ class Leaves(AbstractBody):
         # Vectorised over triangles and springs (gathers by static vertex indices, forces
         # summed onto vertices by constant incidence matrices): a loop per triangle and per
         # spring made a graph whose reverse-mode compile took over a minute.
-        x, v, vf = (jnp.stack(c) for c in (x, v, fluid_velocity))  # (3, L, V)
+        vf = tuple(jnp.broadcast_to(c, jnp.shape(x[0])) for c in fluid_velocity)
+        x, v, vf = (jnp.stack(c) for c in (x, v, vf))  # (3, L, V)
         tri = np.asarray(self.triangles)  # (T, 3)
         xi, xj, xk = (x[:, :, tri[:, c]] for c in range(3))  # (3, L, T)
         n_raw = _cross(xj - xi, xk - xi)

@@ -59,10 +59,24 @@ class Flow(eqx.Module):
 
     def velocity_components(self, X: Components, t) -> Components:
         """Velocity components at points given as components (X, Y, Z) of any shape."""
-        acc = (jnp.zeros_like(X[0]),) * 3
+        shape = jnp.shape(X[0])
+        return tuple(jnp.broadcast_to(c, shape) for c in self.velocity_terms(X, t))
+
+    def velocity_terms(self, X: Components, t) -> Components:
+        """The velocity components, each of ``X[0]``'s shape or a scalar where it is the same
+        everywhere (uniform flow, the axial part of vertical lines).
+
+        The simulator uses these: a loop-invariant (N,) array made inside its scan (ones,
+        zeros, a broadcast wind) is hoisted out by reverse mode and read by every step of the
+        backward loop, which XLA:CPU runs measurably slower.
+        """
+        acc = None
         for group in self.groups.values():
-            v = group.velocity_components(X, t)
-            acc = (acc[0] + v[0], acc[1] + v[1], acc[2] + v[2])
+            v = group.velocity_terms(X, t)
+            acc = v if acc is None else tuple(a + b for a, b in zip(acc, v, strict=True))
+        if acc is None:
+            zero = jnp.zeros((), jnp.result_type(X[0]))
+            return zero, zero, zero
         return acc
 
     def velocity(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:

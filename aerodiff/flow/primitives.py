@@ -72,16 +72,17 @@ def split(x) -> Components:
 def _sum_over(k_count: int, term, X: Components, width: int = 3) -> tuple[Array, ...]:
     """sum_k term(k) (a tuple of ``width`` arrays) over the K primitives of a group,
     unrolled up to UNROLL_MAX primitives, rolled beyond."""
-    zero = jnp.zeros_like(X[0])
     if k_count <= UNROLL_MAX:
-        acc = (zero,) * width
-        for k in range(k_count):
+        # from the first term, not from zeros: see Flow.velocity_terms on loop invariants
+        acc = tuple(term(0))
+        for k in range(1, k_count):
             acc = tuple(a + b for a, b in zip(acc, term(k), strict=True))
         return acc
 
     def body(k, acc):
         return tuple(a + b for a, b in zip(acc, term(k), strict=True))
 
+    zero = jnp.zeros_like(X[0])
     return jax.lax.fori_loop(0, k_count, body, (zero,) * width)
 
 
@@ -161,6 +162,12 @@ class AbstractPrimitive(eqx.Module):
 
     def velocity_components(self, X: Components, t) -> Components:
         """Velocity components (u, v, w) at points given as components (X, Y, Z)."""
+        shape = jnp.shape(X[0])
+        return tuple(jnp.broadcast_to(c, shape) for c in self.velocity_terms(X, t))
+
+    def velocity_terms(self, X: Components, t) -> Components:
+        """As :meth:`velocity_components`, but a component that is the same everywhere may
+        be a scalar (see :meth:`aerodiff.Flow.velocity_terms`)."""
         v = self._field(X, t)
         window = getattr(self, "window", None)
         if window is None:
@@ -240,8 +247,9 @@ class Uniform(AbstractPrimitive):
 
     def _field(self, X, t):
         u = evaluate(self.velocity, t)
-        one = jnp.ones_like(X[0])
-        return u[0] * one, u[1] * one, u[2] * one
+        # scalars: an (N,) array of them would be a loop invariant of the simulator's scan
+        # (see Flow.velocity_terms)
+        return u[0], u[1], u[2]
 
     @_pointwise
     def potential(self, x, t=0.0):
@@ -335,7 +343,7 @@ class _LineGroup(AbstractPrimitive):
                 return term(k, du, dw, du * du + dw * dw, rc[k], _EX, _EY)
 
             big_u, big_w = _sum_over(self.size, vertical, X, width=2)
-            return big_u, big_w, jnp.zeros_like(big_u)
+            return big_u, big_w, jnp.zeros((), big_u.dtype)
         a = evaluate(self.axis, t)
         if self.shared_axis:
             e1, e2 = _frame(_unit(a[None, :]))
