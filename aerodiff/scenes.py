@@ -143,8 +143,15 @@ class Problem:
             (``max_steps``, ...).
         holdout: bodies of another seed (same groups and sizes) that the solve does not see,
             to judge the design on (``solve(..., holdout=...)``); None for none.
+        recipes: scene-file tables of the random Leaves groups (``{"leaves": {"kind":
+            "leaves", "n": ..., "seed": ..., "region": ..., ...}}``, ``"holdout.leaves"`` for
+            the held-out ones), for :func:`aerodiff.io.to_spec`.
+        free_spec: the free parameters as given to :func:`~aerodiff.design.free.free`, in
+            scene-file form ``{"names": [...], "bounds": {...}, "ties": [...]}``; None: they
+            are recovered from ``free``.
 
-    Unpacks as ``scene, targets, free, settings = problem(...)``.
+    Unpacks as ``scene, targets, free, settings = problem(...)``. :meth:`to_io` gives it as
+    an :class:`aerodiff.io.Problem`, which :func:`aerodiff.io.save` writes to a scene file.
     """
 
     scene: Scene
@@ -153,9 +160,32 @@ class Problem:
     settings: Settings
     options: dict[str, Any] = dataclasses.field(default_factory=dict)
     holdout: dict[str, AbstractBody] | None = None
+    recipes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    free_spec: dict[str, Any] | None = None
 
     def __iter__(self):
         return iter((self.scene, self.targets, self.free, self.settings))
+
+    def to_spec(self) -> dict[str, Any]:
+        """The scene file's spec (plain TOML data) of this problem: :func:`aerodiff.io.to_spec`
+        with the settings and the options that are ``[solve]`` keys (``max_steps``, ...)."""
+        from . import io
+
+        keys = {f.name for f in dataclasses.fields(io.SolveSettings)}
+        solve = {"t1": self.settings.t1, "dt": self.settings.dt,
+                 "substeps": self.settings.substeps,
+                 **{k: v for k, v in self.options.items() if k in keys}}
+        return io.to_spec(self.scene, self.targets,
+                          self.free if self.free_spec is None else self.free_spec, solve,
+                          holdout=self.holdout, recipes=self.recipes)
+
+    def to_io(self):
+        """This problem as an :class:`aerodiff.io.Problem` (read back from :meth:`to_spec`),
+        e.g. ``io.save(p.to_io(), "bin.toml")`` or
+        ``io.save(io.with_solution(p.to_io(), result), "solved.toml")``."""
+        from . import io
+
+        return io.from_spec(self.to_spec())
 
     def solve_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``solve(p.scene, p.targets, p.free, **p.solve_kwargs())``."""
@@ -286,6 +316,25 @@ def _bodies(body: str, n: int, seed: int, region: AbstractRegion, *, flat: bool)
     return Particles(region.sample(k_pos, n), mass=mass, drag=mass * 9.81 / fall)
 
 
+def _recipe(body: str, n: int, seed: int, region: AbstractRegion, *,
+            flat: bool) -> dict[str, Any] | None:
+    """The scene-file table of what :func:`_bodies` draws, for leaves (None for particles,
+    which a scene file stores explicitly)."""
+    if _check_body(body) != "leaves":
+        return None
+    return {"kind": "leaves", "n": n, "seed": seed, "region": region, "flat": flat,
+            "stiffness": 30.0, "damping": 0.01}
+
+
+def _recipes(body: str, n: int, seed: int, region: AbstractRegion, *,
+             flat: bool) -> dict[str, dict[str, Any]]:
+    """The recipes of a problem's group "leaves" (seed) and its held-out group (seed + 1)."""
+    if _check_body(body) != "leaves":
+        return {}
+    return {"leaves": _recipe(body, n, seed, region, flat=flat),
+            "holdout.leaves": _recipe(body, n, seed + 1, region, flat=flat)}
+
+
 def _settings(designs: list[Scene], t1: float, dt: float, save_every: int) -> Settings:
     """Settings whose substeps are stable for every scene of ``designs`` (e.g. the initial
     design and the strongest one the free parameters' bounds allow)."""
@@ -410,8 +459,9 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     held_out, _ = cyclone_bin(n=n, seed=seed + 1, small=small, body=body)
     strongest = eqx.tree_at(lambda s: s.flow, scene, _cyclone_flow(
         wind=6.0, updraft=7.0, swirl=20.0, sink=-100.0, inhale=-100.0, sink_height=0.2))
-    fp = free(scene, *_CYCLONE_BOUNDS, bounds=_CYCLONE_BOUNDS,
-              ties=[("flow.inhale.centre", "flow.cyclone.centre")])
+    ties = [("flow.inhale.centre", "flow.cyclone.centre")]
+    fp = free(scene, *_CYCLONE_BOUNDS, bounds=_CYCLONE_BOUNDS, ties=ties)
+    n = scene.bodies["leaves"].count
     return Problem(
         scene=scene,
         targets=(Capture("leaves", BIN_MOUTH, by=4.0),),
@@ -419,6 +469,8 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
         settings=_settings([scene, strongest], settings.t1, settings.dt, settings.save_every),
         options={"max_steps": max_steps or (25 if small else 40)},
         holdout=held_out.bodies,
+        recipes=_recipes(body, n, seed, _cyclone_patch(), flat=True),
+        free_spec={"names": list(_CYCLONE_BOUNDS), "bounds": _CYCLONE_BOUNDS, "ties": ties},
     )
 
 
@@ -439,6 +491,10 @@ def _slide_flow(wind=5.0, strengths=(10.0, -10.0)) -> Flow:
         wedge=LineSource(centre=[[-0.3, 0.0, 0.0], [1.8, 0.0, 0.0]], axis=[0.0, 1.0, 0.0],
                          strength=list(strengths), core_radius=0.3),
     )
+
+
+def _slide_release() -> Box:
+    return Box(lo=[-2.5, -0.5, 1.2], hi=[-1.5, 0.5, 1.8])
 
 
 @register
@@ -471,8 +527,7 @@ def slide(n: int | None = None, seed: int = 0, small: bool = False,
     """
     if n is None:
         n = 10 if small else 30
-    release = Box(lo=[-2.5, -0.5, 1.2], hi=[-1.5, 0.5, 1.8])
-    bodies = _bodies(body, n, seed, release, flat=False)
+    bodies = _bodies(body, n, seed, _slide_release(), flat=False)
     scene = Scene(flow=_slide_flow(), bodies={"leaves": bodies}, ground=Ground(height=0.0))
     return scene, _settings([scene], t1=2.0, dt=1 / 240, save_every=4)
 
@@ -509,6 +564,9 @@ def slide_problem(n: int | None = None, seed: int = 0, small: bool = False,
         settings=_settings([scene, strongest], settings.t1, settings.dt, settings.save_every),
         options={"max_steps": max_steps or (10 if small else 30)},
         holdout=held_out.bodies,
+        recipes=_recipes(body, scene.bodies["leaves"].count, seed, _slide_release(),
+                         flat=False),
+        free_spec={"names": list(_SLIDE_BOUNDS), "bounds": _SLIDE_BOUNDS},
     )
 
 
@@ -520,6 +578,10 @@ PATH_POINTS = np.array([[0.0, 0.0, 1.0], [1.5, 0.0, 1.6], [2.5, 1.0, 1.2], [2.0,
 
 PATH_TIMES = np.array([0.0, 0.5, 1.5, 2.0, 3.0])
 """When the leaves should be at :data:`PATH_POINTS` (s)."""
+
+
+def _path_start() -> Sphere:
+    return Sphere(centre=PATH_POINTS[0], radius=0.1)
 
 
 @register
@@ -547,7 +609,7 @@ def path(n: int | None = None, seed: int = 0, small: bool = False,
     """
     if n is None:
         n = 6 if small else 12
-    start = Sphere(centre=PATH_POINTS[0], radius=0.1)
+    start = _path_start()
     if _check_body(body) == "particles":
         x0 = start.sample(jax.random.key(seed), n)
         bodies = Particles(x0, mass=1.25e-3, drag=1.25e-3 * 9.81 / 2.0)
@@ -582,14 +644,17 @@ def path_problem(n: int | None = None, seed: int = 0, small: bool = False,
     held_out, _ = path(n=n, seed=seed + 1, small=small, body=body)
     bounds = {"flow.attractor.strength": (-30.0, -1.0),
               "flow.attractor.centre.times": (-0.25, settings.t1 + 0.25)}
+    names = ["flow.attractor.centre.times", "flow.attractor.strength"]
     strongest = eqx.tree_at(lambda s: s.flow.groups["attractor"].strength, scene,
                             jnp.array([-30.0]))
     return Problem(
         scene=scene,
         targets=(Path("leaves", PATH_POINTS[1:], PATH_TIMES[1:], tolerance=0.25),),
-        free=free(scene, "flow.attractor.centre.times", "flow.attractor.strength",
-                  bounds=bounds),
+        free=free(scene, *names, bounds=bounds),
         settings=_settings([scene, strongest], settings.t1, settings.dt, settings.save_every),
         options={"max_steps": max_steps or 20},
         holdout=held_out.bodies,
+        recipes=_recipes(body, scene.bodies["leaves"].count, seed, _path_start(),
+                         flat=False),
+        free_spec={"names": names, "bounds": bounds},
     )

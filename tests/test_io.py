@@ -293,8 +293,8 @@ def test_saved_solution_loads_as_the_solved_scene(tmp_path):
                          jnp.array([[6.1], [7.2]], jnp.float32))
     solved = eqx.tree_at(lambda s: s.bodies["dust"].drag, solved, jnp.array([0.01, 0.03]))
     out = io.with_solution(problem, solved)
-    assert out.spec["flow"]["cyclone"]["strength"]["values"] == [
-        [float(np.float32(6.1))], [float(np.float32(7.2))]]
+    # float32 values are written as their shortest decimal, which reads back exactly
+    assert out.spec["flow"]["cyclone"]["strength"]["values"] == [[6.1], [7.2]]
     again = io.load(io.save(out, tmp_path / "solved.toml"))
     assert eqx.tree_equal(again.scene, solved)  # float32 values, exactly
     assert again.spec == out.spec
@@ -472,3 +472,98 @@ def test_base_is_valid_and_the_particles_are_particles():
     assert x.shape == (3, 3) and np.all(np.linalg.norm(x - [0.0, 0.0, 1.0], axis=-1) <= 0.1)
     expected = ad.Sphere([0.0, 0.0, 1.0], 0.1).sample(jax.random.key(4), 3)
     np.testing.assert_array_equal(x, expected)
+
+
+# ---- to_spec: scenes built in Python ----------------------------------------------------
+
+
+def _python_scene():
+    """A small scene with a Track, a Window, ground, particles and a leaves group."""
+    box = ad.Box(lo=[0.0, -0.5, 1.0], hi=[0.5, 0.5, 1.5])
+    flow = ad.Flow(
+        wind=ad.Uniform(velocity=[1.0, 0.0, 0.0],
+                        window=ad.Window(ad.Box(lo=[-5.0, -5.0, 0.0], hi=[5.0, 5.0, 3.0]),
+                                         falloff=0.5)),
+        cyclone=ad.LineVortex(centre=[[4.0, 0.0, 0.8]], axis=[0.0, 0.0, 1.0],
+                              strength=ad.Track([0.0, 0.5, 1.0], [[2.0], [3.0], [6.0]],
+                                                "monotone"), core_radius=0.3),
+        inhale=ad.PointSource(centre=[[4.0, 0.0, 0.8]], strength=[-2.0], profile="softened"))
+    recipe = {"kind": "leaves", "n": 2, "seed": 1, "region": box, "flat": True,
+              "stiffness": 30.0, "damping": 0.01}
+    leaves = ad.Leaves.random(n=2, key=jax.random.key(1), region=box, flat=True,
+                              stiffness=30.0, damping=0.01)
+    dust = ad.Particles(np.array([[0.0, 0.0, 1.0], [0.1, 0.0, 1.0]]), mass=1e-3,
+                        drag=[0.01, 0.02])
+    scene = ad.Scene(flow, {"leaves": leaves, "dust": dust},
+                     ground=ad.Ground(height=0.1, friction=0.3), gravity=[0.0, 0.0, -9.5])
+    targets = [Capture("dust", ad.Disk(centre=[4.0, 0.0, 0.8], normal=[0.0, 0.0, 1.0],
+                                       radius=0.3), by=1.0),
+               Keyframe("leaves", 0.5, ad.Sphere(centre=[1.0, 0.0, 1.0], radius=0.5),
+                        indices=[0]),
+               Path("dust", [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]], [0.5, 1.0], tolerance=0.2),
+               Avoid("dust", box, margin=0.1)]
+    return scene, targets, {"leaves": recipe}
+
+
+def test_to_spec_round_trips_a_python_scene(tmp_path):
+    scene, targets, recipes = _python_scene()
+    fp = ad.free(scene, "flow.cyclone.strength", "flow.cyclone.strength.times",
+                 "flow.inhale.centre", "flow.wind.velocity",
+                 bounds={"flow.cyclone.strength": (0.0, None),
+                         "flow.cyclone.strength.times": (-0.1, 1.1)},
+                 ties=[("flow.inhale.centre", "flow.cyclone.centre")],
+                 scale={"flow.wind.velocity": 2.0})
+    held = {"dust": eqx.tree_at(lambda d: d.positions, scene.bodies["dust"],
+                                scene.bodies["dust"].positions + 0.1)}
+    spec = io.to_spec(scene, targets, fp, {"t1": 1.0, "dt": 0.01}, holdout=held,
+                      recipes=recipes)
+    assert spec["bodies"]["leaves"]["seed"] == 1
+    assert spec["flow"]["inhale"]["profile"] == "softened"
+    assert spec["flow"]["cyclone"]["strength"]["interpolation"] == "monotone"
+    assert spec["free"]["bounds"]["flow.cyclone.strength"] == [0.0, float("inf")]
+    assert spec["free"]["scale"] == {"flow.wind.velocity": 2.0}
+    loaded = io.load(io.save(io.from_spec(spec), tmp_path / "python.toml"))
+    assert eqx.tree_equal(loaded.scene, scene)
+    assert eqx.tree_equal(loaded.targets, targets)
+    assert eqx.tree_equal(loaded.free, fp)
+    assert eqx.tree_equal(loaded.holdout["dust"], held["dust"])
+    # free in scene-file form, and SolveSettings
+    spec = io.to_spec(scene, targets[:1], {"names": ["flow.wind.velocity"],
+                                           "bounds": {"flow.wind.velocity": (-1.0, None)}},
+                      io.SolveSettings(t1=1.0, dt=0.01, max_steps=3), recipes=recipes)
+    assert spec["free"] == {"names": ["flow.wind.velocity"],
+                            "bounds": {"flow.wind.velocity": [-1.0, float("inf")]}}
+    assert spec["solve"] == {"t1": 1.0, "dt": 0.01, "max_steps": 3}
+
+
+def test_to_spec_refuses_leaves_without_a_recipe_or_with_a_wrong_one():
+    scene, targets, recipes = _python_scene()
+    with pytest.raises(ValueError, match=r"bodies\.leaves is a Leaves group without a recipe"):
+        io.to_spec(scene, targets, None, {"t1": 1.0, "dt": 0.01})
+    wrong = {"leaves": {**recipes["leaves"], "seed": 2}}
+    with pytest.raises(ValueError, match=r"bodies\.leaves does not read back.*recipes"):
+        io.to_spec(scene, targets, None, {"t1": 1.0, "dt": 0.01}, recipes=wrong)
+    with pytest.raises(ValueError, match="settings is required"):
+        io.to_spec(scene, targets, None, recipes=recipes)
+
+
+@pytest.mark.parametrize("name, size", [("path", {}), ("cyclone_bin", {}),
+                                        ("cyclone_bin", {"body": "leaves", "n": 2})],
+                         ids=["path", "cyclone_bin", "cyclone_bin-leaves"])
+def test_built_in_problem_saves_and_loads_back(tmp_path, name, size):
+    p = ad.scenes.problem(name, small=True, **size)
+    saved = p.to_io()
+    loaded = io.load(io.save(saved, tmp_path / f"{name}.toml"))
+    assert loaded == saved
+    assert eqx.tree_equal(loaded.scene, p.scene)
+    assert eqx.tree_equal(loaded.targets, list(p.targets))
+    assert eqx.tree_equal(loaded.free.initial(), p.free.initial())
+    assert eqx.tree_equal(loaded.free, p.free)
+    assert eqx.tree_equal(loaded.holdout, p.holdout)
+    assert loaded.settings.substeps == p.settings.substeps
+    assert loaded.settings.max_steps == p.options["max_steps"]
+    # a changed flow (as a solve gives) is written by with_solution
+    group = "attractor" if name == "path" else "inhale"
+    solved = eqx.tree_at(lambda s: s.flow.groups[group].strength, p.scene, jnp.array([-9.0]))
+    again = io.load(io.save(io.with_solution(saved, solved), tmp_path / "solved.toml"))
+    assert eqx.tree_equal(again.scene, solved)
