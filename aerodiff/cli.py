@@ -213,6 +213,12 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     t0 = time.perf_counter()
     result = solve_design(problem.scene, problem.targets, problem.free,
                           **problem.solve_kwargs(), verbose=True)
+    if problem.goals is not None:
+        goals = "; ".join(problem.targets[i].label for i in problem.goals)
+        _say(f"the goal: {goals}: {problem.success(result.report):.0%} met"
+             + (f", {problem.success(result.holdout_report):.0%} held out"
+                if result.holdout_report else "")
+             + "; the other targets only shape the solve")
     out.mkdir(parents=True, exist_ok=True)
     png, report_path = out / "trajectories.png", out / "report.json"
     _say(f"writing {png} and {report_path} ...")
@@ -227,6 +233,12 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
                    "message": result.message},
         "targets": {"before": result.initial_report, "after": result.report,
                     "holdout": result.holdout_report},
+        "goals": list(range(len(problem.targets))) if problem.goals is None
+        else list(problem.goals),
+        "success": {"before": problem.success(result.initial_report),
+                    "after": problem.success(result.report),
+                    "holdout": (problem.success(result.holdout_report)
+                                if result.holdout_report else None)},
         "parameters": {"before": result.initial_parameters, "after": result.parameters},
         "stats": result.stats,
         "history": result.history,
@@ -351,6 +363,12 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
                    "message": result.message},
         "targets": {"before": result.initial_report, "after": result.report,
                     "holdout": result.holdout_report},
+        "goals": list(range(len(problem.targets))) if problem.goals is None
+        else list(problem.goals),
+        "success": {"before": problem.success(result.initial_report),
+                    "after": problem.success(result.report),
+                    "holdout": (problem.success(result.holdout_report)
+                                if result.holdout_report else None)},
         "parameters": {"before": result.initial_parameters, "after": result.parameters},
         "settings": dataclasses.asdict(settings),
         "stats": result.stats,
@@ -406,7 +424,8 @@ def _jsonable(value):
 
 def _write_before_after(path: Path, problem, result, name: str) -> None:
     """Side and top views of every body group's paths, before (left) and after (right),
-    with the targets' regions marked, on the same scale."""
+    with the targets' regions marked, on the same scale (only the goal targets of a
+    built-in problem that has shaping targets too)."""
     from matplotlib.figure import Figure
 
     from . import plot
@@ -416,7 +435,9 @@ def _write_before_after(path: Path, problem, result, name: str) -> None:
     c = np.concatenate([np.asarray(t[k].centroids).reshape(-1, 3)
                         for t in trajs for k in scene.bodies])
     c = c[np.all(np.isfinite(c), axis=-1)]
-    marks = _target_points(problem.targets)
+    goals = getattr(problem, "goals", None)
+    shown = list(range(len(problem.targets))) if goals is None else list(goals)
+    marks = _target_points([problem.targets[i] for i in shown])
     if marks.size:
         c = np.concatenate([c, marks])
     lo, hi = (c.min(0) - 0.2, c.max(0) + 0.2) if c.size else (-np.ones(3), np.ones(3))
@@ -427,10 +448,11 @@ def _write_before_after(path: Path, problem, result, name: str) -> None:
     axes = fig.subplots(2, 2, height_ratios=tuple(heights))
     reports = (result.initial_report, result.report)
     for col, (traj, when) in enumerate(zip(trajs, ("before", "after"), strict=True)):
-        met = ", ".join(f"{r['met']}/{r['total']}" for r in reports[col])
+        met = ", ".join(f"{reports[col][i]['met']}/{reports[col][i]['total']}" for i in shown)
+        what = "targets met" if goals is None else "goal met"
         for i, k in enumerate(scene.bodies):
             plot.trajectories(traj, k, ax=axes[0, col], projection="xz", ground=scene.ground,
-                              title=f"{when}: side view (x-z), targets met {met}",
+                              title=f"{when}: side view (x-z), {what} {met}",
                               legend=i == 0 and col == 0)
             plot.trajectories(traj, k, ax=axes[1, col], projection="xy", ground=None,
                               title=f"{when}: top view (x-y)", legend=False)

@@ -146,6 +146,8 @@ class Problem:
         recipes: scene-file tables of the random Leaves groups (``{"leaves": {"kind":
             "leaves", "n": ..., "seed": ..., "region": ..., ...}}``, ``"holdout.leaves"`` for
             the held-out ones), for :func:`aerodiff.io.to_spec`.
+        goals: indices of the targets that say whether the design succeeds (the others
+            only shape the solve, e.g. the cyclone bin's walls); None: all of them.
         free_spec: the free parameters as given to :func:`~aerodiff.design.free.free`, in
             scene-file form ``{"names": [...], "bounds": {...}, "ties": [...]}``; None: they
             are recovered from ``free``.
@@ -162,6 +164,13 @@ class Problem:
     holdout: dict[str, AbstractBody] | None = None
     recipes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     free_spec: dict[str, Any] | None = None
+    goals: tuple[int, ...] | None = None
+
+    def success(self, report: list[dict]) -> float:
+        """The mean fraction of bodies meeting the goal targets, from a solve's report (or
+        :func:`aerodiff.report`)."""
+        rows = report if self.goals is None else [report[i] for i in self.goals]
+        return float(np.mean([r["fraction"] for r in rows]))
 
     def __iter__(self):
         return iter((self.scene, self.targets, self.free, self.settings))
@@ -347,6 +356,18 @@ def _settings(designs: list[Scene], t1: float, dt: float, save_every: int) -> Se
 BIN_MOUTH = Disk(centre=[0.0, 0.0, 0.9], normal=[0.0, 0.0, 1.0], radius=0.3)
 """The bin's mouth in the ``cyclone_bin`` scene: 0.9 m up, radius 0.3 m, facing up."""
 
+BIN_WALLS = (
+    Box(lo=[-0.45, -0.45, -0.2], hi=[-0.3, 0.45, 0.85]),
+    Box(lo=[0.3, -0.45, -0.2], hi=[0.45, 0.45, 0.85]),
+    Box(lo=[-0.3, -0.45, -0.2], hi=[0.3, -0.3, 0.85]),
+    Box(lo=[-0.3, 0.3, -0.2], hi=[0.3, 0.45, 0.85]),
+)
+"""The air just outside the bin's side, 15 cm thick, up to 5 cm below its rim (four boxes
+around the mouth's square): where a body below the rim would hit the bin's wall."""
+
+WALL_WEIGHT = 0.05
+"""Weight of the ``cyclone_bin`` problem's wall targets (see :func:`cyclone_bin_problem`)."""
+
 
 def _cyclone_flow(wind=3.0, updraft=3.5, updraft_top=(-1.5, 1.5, 1.5), swirl=2.0,
                   sink=-46.0, inhale=-25.0, sink_height=0.5) -> Flow:
@@ -430,7 +451,17 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
                         body: str = "particles", max_steps: int | None = None) -> Problem:
     """Solve the cyclone bin: every body captured by the bin's mouth by t = 4 s.
 
-    Target: ``Capture("leaves", BIN_MOUTH, by=4.0)``. Free (15 values), with bounds:
+    Targets: ``Capture("leaves", BIN_MOUTH, by=4.0)``, the goal, and one
+    ``Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT)`` per box of :data:`BIN_WALLS`.
+    Bodies pass through the bin (there are no solid obstacles), so without the walls the
+    sink draws the leaves that arrive low in through the side, which the Capture does not
+    count but whose gap it leaves small; the weak wall targets make the solve lift them over
+    the rim instead (seed 0, 100 particle leaves: 96% captured and 98% held out, against 89%
+    and 89% without; seed 1: 88% and 78% against 77% and 71%). Bodies that were captured
+    drift out through the (absent) walls afterwards, so the wall targets report few bodies
+    "met": they shape the solve; the Capture is what counts.
+
+    Free (15 values), with bounds:
 
     - ``flow.wind.velocity``: 0.5-6 m/s along x, |v_y| < 1 m/s, horizontal (|v_z| < 1 mm/s);
     - ``flow.updraft.velocity``: 0.5-7 m/s up, vertical;
@@ -464,7 +495,9 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     n = scene.bodies["leaves"].count
     return Problem(
         scene=scene,
-        targets=(Capture("leaves", BIN_MOUTH, by=4.0),),
+        targets=(Capture("leaves", BIN_MOUTH, by=4.0),
+                 *(Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT) for wall in BIN_WALLS)),
+        goals=(0,),
         free=fp,
         settings=_settings([scene, strongest], settings.t1, settings.dt, settings.save_every),
         options={"max_steps": max_steps or (25 if small else 40)},

@@ -33,8 +33,7 @@ def _success(problem, scene) -> float:
 
     s = problem.settings
     traj = ad.simulate(scene, s.t1, s.dt, save_every=_stride(s), substeps=s.substeps)
-    rows = ad.report(problem.targets, traj)
-    return float(np.mean([r["fraction"] for r in rows]))
+    return problem.success(ad.report(problem.targets, traj))
 
 
 def _stride(settings) -> int:
@@ -52,15 +51,15 @@ def run_aerodiff(problem, max_steps):
     t0 = time.perf_counter()
     result = ad.solve(problem.scene, problem.targets, problem.free, **kwargs)
     wall = time.perf_counter() - t0
-    frac = float(np.mean([r["fraction"] for r in result.report]))
-    held = (float(np.mean([r["fraction"] for r in result.holdout_report]))
+    frac = problem.success(result.report)
+    held = (problem.success(result.holdout_report)
             if result.holdout_report else None)
     return result, {
         "seconds": wall,
         "iterations": result.stats["iterations"],
         "first_step_s": result.stats["first_step_s"],
         "seconds_per_iteration": result.stats["seconds_per_iteration"],
-        "initial_success": float(np.mean([r["fraction"] for r in result.initial_report])),
+        "initial_success": problem.success(result.initial_report),
         "success": frac,
         "holdout_success": held,
         "outcome": result.result.name,

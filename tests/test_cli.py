@@ -455,6 +455,7 @@ def test_demo_solves_a_design_problem(tmp_path, capsys):
     report = json.loads((out / "report.json").read_text())
     before, after = report["targets"]["before"][0], report["targets"]["after"][0]
     assert after["met"] > before["met"]
+    assert report["goals"] == [0] and report["success"]["after"] == after["fraction"]
     assert report["stats"]["iterations"] >= 1
     image = matplotlib.image.imread(out / "trajectories.png")
     assert image.std() > 0.01

@@ -196,10 +196,12 @@ def _through_the_wall(traj, met) -> int:
 
 
 def test_cyclone_solve_captures_most_particle_leaves(cyclone_solve):
-    """30 particle leaves, 25 Levenberg-Marquardt steps. Measured at seed 0: 7 -> 28 of 30
-    captured, 27 of 30 held-out (seed 1) bodies; 1 captured body had come in through the
-    wall. Full size (100, 40 steps, 16-21 s here): 33 -> 94, held out 93."""
+    """30 particle leaves, 25 Levenberg-Marquardt steps, with the weak wall targets. Measured
+    at seed 0: 7 -> 27 of 30 captured, 29 of 30 held-out (seed 1) bodies (without the walls:
+    28 and 27). Full size (100, 40 steps, about 25 s here): 33 -> 96, held out 98."""
     p, result = cyclone_solve
+    assert [type(t).__name__ for t in p.targets] == ["Capture"] + ["Avoid"] * 4
+    assert p.goals == (0,) and p.success(result.report) == result.report[0]["fraction"]
     assert result.initial_report[0]["met"] <= 12
     assert result.report[0]["met"] >= 24
     assert result.report[0]["met"] >= result.initial_report[0]["met"] + 12
