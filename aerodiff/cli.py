@@ -214,10 +214,10 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     result = solve_design(problem.scene, problem.targets, problem.free,
                           **problem.solve_kwargs(), verbose=True)
     if problem.goals is not None:
+        rows = _target_rows(problem, result)["success"]
         goals = "; ".join(problem.targets[i].label for i in problem.goals)
-        _say(f"the goal: {goals}: {problem.success(result.report):.0%} met"
-             + (f", {problem.success(result.holdout_report):.0%} held out"
-                if result.holdout_report else "")
+        _say(f"the goal: {goals}: {rows['after']:.0%} met"
+             + (f", {rows['holdout']:.0%} held out" if rows["holdout"] is not None else "")
              + "; the other targets only shape the solve")
     out.mkdir(parents=True, exist_ok=True)
     png, report_path = out / "trajectories.png", out / "report.json"
@@ -231,14 +231,7 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
         "small": small,
         "result": {"outcome": result.result.name, "successful": result.result.successful,
                    "message": result.message},
-        "targets": {"before": result.initial_report, "after": result.report,
-                    "holdout": result.holdout_report},
-        "goals": list(range(len(problem.targets))) if problem.goals is None
-        else list(problem.goals),
-        "success": {"before": problem.success(result.initial_report),
-                    "after": problem.success(result.report),
-                    "holdout": (problem.success(result.holdout_report)
-                                if result.holdout_report else None)},
+        **_target_rows(problem, result),
         "parameters": {"before": result.initial_parameters, "after": result.parameters},
         "stats": result.stats,
         "history": result.history,
@@ -250,6 +243,24 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
                          problem.targets, small)
     _say(f"done: {result.message}")
     return 0
+
+
+def _target_rows(problem, result) -> dict:
+    """The report's targets (before, after, held out), which of them are the goals, and the
+    success: the mean fraction of bodies meeting the goals (every target without
+    ``problem.goals``, as for a scene file)."""
+    goals = getattr(problem, "goals", None)
+    goals = list(range(len(problem.targets))) if goals is None else list(goals)
+
+    def success(rows):
+        return float(np.mean([rows[i]["fraction"] for i in goals])) if rows else None
+
+    return {"targets": {"before": result.initial_report, "after": result.report,
+                        "holdout": result.holdout_report},
+            "goals": goals,
+            "success": {"before": success(result.initial_report),
+                        "after": success(result.report),
+                        "holdout": success(result.holdout_report)}}
 
 
 ANIMATION_FPS = 12.0
@@ -361,14 +372,7 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
         "aerodiff_version": __version__,
         "result": {"outcome": result.result.name, "successful": ok,
                    "message": result.message},
-        "targets": {"before": result.initial_report, "after": result.report,
-                    "holdout": result.holdout_report},
-        "goals": list(range(len(problem.targets))) if problem.goals is None
-        else list(problem.goals),
-        "success": {"before": problem.success(result.initial_report),
-                    "after": problem.success(result.report),
-                    "holdout": (problem.success(result.holdout_report)
-                                if result.holdout_report else None)},
+        **_target_rows(problem, result),
         "parameters": {"before": result.initial_parameters, "after": result.parameters},
         "settings": dataclasses.asdict(settings),
         "stats": result.stats,
