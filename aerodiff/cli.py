@@ -213,11 +213,12 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     t0 = time.perf_counter()
     result = solve_design(problem.scene, problem.targets, problem.free,
                           **problem.solve_kwargs(), verbose=True)
+    rows = _target_rows(problem, result)
     if problem.goals is not None:
-        rows = _target_rows(problem, result)["success"]
         goals = "; ".join(problem.targets[i].label for i in problem.goals)
-        _say(f"the goal: {goals}: {rows['after']:.0%} met"
-             + (f", {rows['holdout']:.0%} held out" if rows["holdout"] is not None else "")
+        met = rows["success"]
+        _say(f"the goal: {goals}: {met['after']:.0%} met"
+             + (f", {met['holdout']:.0%} held out" if met["holdout"] is not None else "")
              + "; the other targets only shape the solve")
     out.mkdir(parents=True, exist_ok=True)
     png, report_path = out / "trajectories.png", out / "report.json"
@@ -231,7 +232,7 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
         "small": small,
         "result": {"outcome": result.result.name, "successful": result.result.successful,
                    "message": result.message},
-        **_target_rows(problem, result),
+        **rows,
         "parameters": {"before": result.initial_parameters, "after": result.parameters},
         "stats": result.stats,
         "history": result.history,
@@ -250,17 +251,13 @@ def _target_rows(problem, result) -> dict:
     success: the mean fraction of bodies meeting the goals (every target without
     ``problem.goals``, as for a scene file)."""
     goals = getattr(problem, "goals", None)
-    goals = list(range(len(problem.targets))) if goals is None else list(goals)
-
-    def success(rows):
-        return float(np.mean([rows[i]["fraction"] for i in goals])) if rows else None
-
     return {"targets": {"before": result.initial_report, "after": result.report,
                         "holdout": result.holdout_report},
-            "goals": goals,
-            "success": {"before": success(result.initial_report),
-                        "after": success(result.report),
-                        "holdout": success(result.holdout_report)}}
+            "goals": list(range(len(problem.targets))) if goals is None else list(goals),
+            "success": {"before": scenes.success(result.initial_report, goals),
+                        "after": scenes.success(result.report, goals),
+                        "holdout": (scenes.success(result.holdout_report, goals)
+                                    if result.holdout_report else None)}}
 
 
 ANIMATION_FPS = 12.0
@@ -276,10 +273,9 @@ def _write_animation(path: Path, traj, scene, targets, small: bool) -> None:
     duration = float(np.asarray(traj.times)[-1] - np.asarray(traj.times)[0])
     frames = max(2, round(duration * (4.0 if small else ANIMATION_FPS)) + 1)
     _say(f"writing {path} ({frames} frames) ...")
-    ground = scene.ground if scene.ground is not None else None
     plot.animate(traj, group, path, fps=ANIMATION_FPS, frames=frames, size=(7.0, 3.0), dpi=72,
-                 projection="xz",
-                 targets=list(targets) or None, ground=ground, progress=True)
+                 projection="xz", targets=list(targets) or None, ground=scene.ground,
+                 progress=True)
 
 
 def _fail(message: str) -> int:

@@ -174,7 +174,6 @@ class Preview:
                        {n: b[1] for n, b in self.bounds.items()}]
             substeps = max(stable_substeps(self._scene_at(c), dt) for c in corners)
         self.substeps = substeps
-        self.plane, self.density = plane, density
         self.projection = projection
         self._axes_idx = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}[projection]
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import equinox as eqx
@@ -101,6 +101,25 @@ def describe(name: str) -> str:
     return doc.splitlines()[0] if doc else ""
 
 
+def _call_sized(what: str, name: str, fn, size: dict):
+    """``fn(**size)``, refusing size arguments that ``fn`` does not take by name."""
+    params = inspect.signature(fn).parameters
+    unknown = sorted(set(size) - set(params))
+    if unknown:
+        raise ValueError(
+            f"{what} {name!r} takes no argument {', '.join(map(repr, unknown))}; "
+            f"it takes {', '.join(params)}"
+        )
+    return fn(**size)
+
+
+def success(report: list[dict], goals: Sequence[int] | None = None) -> float:
+    """The mean fraction of bodies meeting the targets ``goals`` (indices; None: all) of a
+    report (:func:`aerodiff.report`, or a solve's ``report``)."""
+    rows = report if goals is None else [report[i] for i in goals]
+    return float(np.mean([r["fraction"] for r in rows]))
+
+
 def get(name: str, **size) -> tuple[Scene, Settings]:
     """Build the built-in scene ``name``; ``size`` goes to its function (``n``, ``seed``,
     ``small``, ...).
@@ -109,15 +128,7 @@ def get(name: str, **size) -> tuple[Scene, Settings]:
         ValueError: for an unknown name (the message lists the built-in scenes) or a size
             argument the scene does not take.
     """
-    fn = _factory(name)
-    params = inspect.signature(fn).parameters
-    unknown = sorted(set(size) - set(params))
-    if unknown:
-        raise ValueError(
-            f"scene {name!r} takes no argument {', '.join(map(repr, unknown))}; "
-            f"it takes {', '.join(params)}"
-        )
-    return fn(**size)
+    return _call_sized("scene", name, _factory(name), size)
 
 
 def _factory(name: str) -> SceneFactory:
@@ -168,9 +179,8 @@ class Problem:
 
     def success(self, report: list[dict]) -> float:
         """The mean fraction of bodies meeting the goal targets, from a solve's report (or
-        :func:`aerodiff.report`)."""
-        rows = report if self.goals is None else [report[i] for i in self.goals]
-        return float(np.mean([r["fraction"] for r in rows]))
+        :func:`aerodiff.report`): :func:`success` with this problem's goals."""
+        return success(report, self.goals)
 
     def __iter__(self):
         return iter((self.scene, self.targets, self.free, self.settings))
@@ -243,14 +253,7 @@ def problem(name: str, **size) -> Problem:
             f"no design problem {name!r}; the built-in design problems are: "
             f"{', '.join(problem_names())}"
         ) from None
-    params = inspect.signature(fn).parameters
-    unknown = sorted(set(size) - set(params))
-    if unknown:
-        raise ValueError(
-            f"problem {name!r} takes no argument {', '.join(map(repr, unknown))}; "
-            f"it takes {', '.join(params)}"
-        )
-    return fn(**size)
+    return _call_sized("problem", name, fn, size)
 
 
 @register
