@@ -466,6 +466,6 @@ def test_demo_solves_a_design_problem(tmp_path, capsys):
 
 
 def test_demo_no_animation(tmp_path):
-    out = tmp_path / "slide"
+    out = tmp_path / "leaves"
     assert cli.main(["demo", "leaves", "--small", "--no-animation", "--out", str(out)]) == 0
     assert (out / "summary.json").is_file() and not (out / "animation.gif").exists()
