@@ -90,6 +90,7 @@ from .body.contact import Ground
 from .body.leaves import Leaves
 from .body.particles import Particles
 from .design.free import FreeParameters, free
+from .design.shadow import DEFAULT_SHADOW_RATE
 from .design.targets import AbstractTarget, Avoid, Capture, Keyframe
 from .design.targets import Path as PathTarget
 from .flow.field import Flow
@@ -159,6 +160,8 @@ class SolveSettings:
         regularisation: weight of the pull toward the initial design.
         frame_rate: frames per second seen by the targets.
         jac: ``"auto"``, ``"fwd"`` or ``"bwd"``.
+        gradients: ``"exact"`` or ``"shadow"`` (smooth surrogate derivatives for tumbling
+            leaves); shadow_rate: the shadow particles' drag rate, 1/s.
         checkpoint: the simulator's gradient checkpointing.
         ensemble: extra seeds: the design is optimised over the bodies redrawn from each.
     """
@@ -173,6 +176,8 @@ class SolveSettings:
     atol: float = 1e-6
     frame_rate: float = 60.0
     jac: str = "auto"
+    gradients: str = "exact"
+    shadow_rate: float = DEFAULT_SHADOW_RATE
     checkpoint: str = "nested"
     patience: int = 8
     ensemble: tuple[int, ...] = ()
@@ -626,7 +631,7 @@ def _settings(at: _Where, table) -> SolveSettings:
     _check_keys(at, table, fields, required=("t1", "dt"), what="[solve]")
     v = dict(table)
     out: dict[str, Any] = {}
-    for k in ("t1", "dt", "rtol", "atol", "frame_rate"):
+    for k in ("t1", "dt", "rtol", "atol", "frame_rate", "shadow_rate"):
         if k in v:
             out[k] = _number(at, k, v[k], positive=True)
     if "regularisation" in v:
@@ -638,6 +643,8 @@ def _settings(at: _Where, table) -> SolveSettings:
         out["solver"] = _string(at, "solver", v["solver"], sorted(_SOLVERS))
     if "jac" in v:
         out["jac"] = _string(at, "jac", v["jac"], ("auto", "fwd", "bwd"))
+    if "gradients" in v:
+        out["gradients"] = _string(at, "gradients", v["gradients"], ("exact", "shadow"))
     if "checkpoint" in v:
         out["checkpoint"] = _string(at, "checkpoint", v["checkpoint"], ("nested", "step", "none"))
     if "ensemble" in v:

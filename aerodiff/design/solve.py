@@ -24,6 +24,7 @@ import optimistix as optx
 from ..scene import Scene
 from ..sim import Trajectory, simulate
 from .free import FreeParameters
+from .shadow import DEFAULT_SHADOW_RATE, check_shadow_rate, shadow_trajectory
 from .targets import AbstractTarget, report, residual_vector
 
 # a non-finite design (the simulation blew up) is scored as if every residual were this large,
@@ -146,6 +147,8 @@ def solve(
     checkpoint: str = "nested",
     regularisation: float = 0.0,
     jac: str = "auto",
+    gradients: str = "exact",
+    shadow_rate: float = DEFAULT_SHADOW_RATE,
     ensemble: Sequence[dict] | None = None,
     holdout: dict | None = None,
     patience: int = 8,
@@ -168,6 +171,13 @@ def solve(
         regularisation: weight of the pull toward the initial design (dimensionless).
         jac: ``"fwd"``, ``"bwd"`` or ``"auto"`` (forward mode when there are fewer free
             parameters than residuals) for least-squares solvers.
+        gradients: ``"exact"`` (default): the derivatives of the simulation itself;
+            ``"shadow"``: each body's centroid keeps its simulated value but takes the
+            derivatives of a point particle with drag rate ``shadow_rate`` (1/s) moving along
+            its path (:mod:`~aerodiff.design.shadow`). Use it for six-triangle leaves, whose
+            tumbling flight makes exact derivatives grow by orders of magnitude over
+            seconds (chaos) and useless to the solver; particles rarely need it.
+        shadow_rate: the shadow particles' drag rate in 1/s (> 0), default 0.5.
         ensemble: optional list of alternative ``bodies`` dicts (same groups and sizes as
             ``scene.bodies``); the design is optimised over all of them at once.
         holdout: an optional ``bodies`` dict not optimised on; the result reports how the
@@ -197,6 +207,9 @@ def solve(
         raise ValueError("solve: no free parameters")
     if jac not in ("auto", "fwd", "bwd"):
         raise ValueError(f"solve: jac must be 'auto', 'fwd' or 'bwd', got {jac!r}")
+    if gradients not in ("exact", "shadow"):
+        raise ValueError(f"solve: gradients must be 'exact' or 'shadow', got {gradients!r}")
+    shadow_rate = check_shadow_rate(shadow_rate, "solve: shadow_rate")
     if not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"solve: max_steps must be a positive integer, got {max_steps!r}")
     if regularisation < 0:
@@ -225,7 +238,11 @@ def solve(
 
     def residual_fn(y, base: Scene):
         s = free.apply(base, y)
-        trajs = simulate_all(s)
+        if gradients == "shadow":
+            trajs = [shadow_trajectory(tr, s.flow, s.gravity, shadow_rate)
+                     for tr in simulate_all(jax.lax.stop_gradient(s))]
+        else:
+            trajs = simulate_all(s)
         r = jnp.concatenate([residual_vector(targets, tr) for tr in trajs])
         finite = jnp.all(jnp.isfinite(r))
         r = jnp.where(jnp.isfinite(r), r, NONFINITE_RESIDUAL)
@@ -269,7 +286,8 @@ def solve(
     since_best = 0
     if verbose:
         print(f"solve: {free.size} free values ({', '.join(free.names)}), {n_residuals} "
-              f"residuals, {type(opt).__name__} (jac={jac_mode}), up to {max_steps} steps; "
+              f"residuals, {type(opt).__name__} (jac={jac_mode}, {gradients} gradients), "
+              f"up to {max_steps} steps; "
               "compiling the first step ...", flush=True)
     try:
         for k in range(max_steps):
@@ -325,6 +343,7 @@ def solve(
         "free_values": free.size,
         "residuals": n_residuals,
         "jac": jac_mode,
+        "gradients": gradients,
         "solver": type(opt).__name__,
         "frame_rate": 1.0 / (save_every * dt),
         "first_step_s": first_step_s,

@@ -40,6 +40,10 @@ HINGE_WIDTH = 0.005
 FRONT_PENALTY = 1.0
 """Weight of the "approach from the front" term of a mouth :class:`Capture`'s gap."""
 
+ENTRY_PENALTY = 2.0
+"""Weight of the depth (m) below a mouth at which a body went into the bin through its wall
+(bodies pass through walls), added to that body's :class:`Capture` gap."""
+
 
 def smooth_hinge(s: Float[ArrayLike, "..."], width: float = HINGE_WIDTH) -> Float[Array, "..."]:
     """max(s, 0) with a rounded corner: 0 for s <= 0, s^2 / (2 width) for 0 < s < width and
@@ -439,6 +443,14 @@ class Path(AbstractTarget):
         return jnp.all(self._key_distances(traj) <= self.tolerance, axis=0)
 
 
+def _was_inside(disk: Disk, starts) -> Bool[Array, "S B"]:
+    """Per segment, whether the body had been behind the mouth within its radius at the start
+    of this or an earlier segment: it went in through the bin's wall (bodies pass through
+    it), and crossing the mouth from inside afterwards is no capture."""
+    inside = (disk.height(starts) < 0) & (disk.radial_distance(starts) < disk.radius)
+    return jnp.cumsum(inside, axis=0) > 0
+
+
 class Capture(AbstractTarget):
     """The selected bodies are caught by a bin by time ``by``.
 
@@ -518,10 +530,25 @@ class Capture(AbstractTarget):
                             jnp.maximum(hb, 0.0)], -1)
         gap = _norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)  # (S, B)
         tau = self.softness
-        # Segments after the deadline drop out; a finite stand-in keeps the gradient clean.
-        z = jnp.where(valid[:, None], -gap / tau, -1e30)
+        # Segments after the deadline drop out, and so do those after the body was inside the
+        # bin (through its wall), which met() does not count either; a finite stand-in keeps
+        # the gradient clean. The first segment always counts (a body that starts in the bin
+        # is scored by it).
+        was_inside = _was_inside(disk, a)
+        keep = valid[:, None] & ~was_inside
+        keep = keep.at[0].set(valid[0])
+        z = jnp.where(keep, -gap / tau, -1e30)
         soft_min = -tau * jax.nn.logsumexp(z, axis=0)
-        return self.weight * goal_hinge(soft_min)
+        # A body that went in through the wall before any capture came close to the mouth
+        # (its rim) without being caught: it also pays the depth below the mouth at which it
+        # went in, so that the residual does not call it nearly captured.
+        crossed = _crossed_disk(disk, a, b, front_to_back=True) & valid[:, None]
+        entry = (valid[:, None] & (hb < 0) & (disk.radial_distance(b) < disk.radius)
+                 & ~was_inside & ~crossed)
+        before_capture = jnp.cumsum(crossed & ~was_inside, axis=0) == 0
+        first_entry = entry & before_capture & (jnp.cumsum(entry, axis=0) == 1)
+        depth = jnp.sum(jnp.where(first_entry, -hb, 0.0), axis=0)
+        return self.weight * goal_hinge(soft_min + ENTRY_PENALTY * depth)
 
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
         c = self._centroids(traj)
@@ -529,11 +556,7 @@ class Capture(AbstractTarget):
             return self.region.contains(_at_times(traj.times, c, self.by))
         a, b, valid = _segments_to(traj.times, c, self.by)
         crossed = _crossed_disk(self.region, a, b, front_to_back=True)
-        # A body that was already behind the mouth within its radius (it went in through the
-        # bin's wall, which bodies pass through) is not captured by crossing it from inside.
-        inside = (self.region.height(a) < 0) & (self.region.radial_distance(a) < self.region.radius)
-        was_inside = jnp.cumsum(inside, axis=0) > 0
-        return jnp.any(crossed & ~was_inside & valid[:, None], axis=0)
+        return jnp.any(crossed & ~_was_inside(self.region, a) & valid[:, None], axis=0)
 
 
 class Avoid(AbstractTarget):
