@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import inspect
 import json
 import math
 import re
@@ -47,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"unknown scene {args.name!r}; the built-in scenes are: "
                 f"{', '.join(scenes.names())} (see aerodiff demo --list)"
             )
+        if args.command == "demo" and args.body and not _takes_body(args.name):
+            demo_parser.error(f"--body: the scene {args.name!r} has one kind of body; "
+                              "--body is for cyclone_bin, slide and path")
     except SystemExit as e:  # argparse's errors and --help: give the status back to the caller
         return e.code if isinstance(e.code, int) else int(e.code is not None)
     if args.command == "solve":
@@ -56,9 +60,13 @@ def main(argv: list[str] | None = None) -> int:
         return _list_scenes()
     if args.name in scenes.problem_names() and not args.forward:
         return demo_solve(args.name, out=args.out, small=args.small, seed=args.seed,
-                          animation=not args.no_animation)
+                          animation=not args.no_animation, body=args.body)
     return demo(args.name, out=args.out, small=args.small, seed=args.seed,
-                animation=not args.no_animation)
+                animation=not args.no_animation, body=args.body)
+
+
+def _takes_body(name: str) -> bool:
+    return "body" in inspect.signature(scenes._factory(name)).parameters
 
 
 def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
@@ -91,6 +99,9 @@ def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
                              help="only simulate a design problem's initial design, no solve")
     demo_parser.add_argument("--no-animation", action="store_true",
                              help="do not write animation.gif")
+    demo_parser.add_argument("--body", choices=["leaves", "particles"], default=None,
+                             help="six-triangle leaves or particle leaves (default: the "
+                             "scene's: leaves for cyclone_bin, particles for slide and path)")
     solve_parser = commands.add_parser(
         "solve", help="solve a scene file's design problem; write the solved scene and a report",
         description="Solve the design problem of a TOML scene file (see aerodiff.io); write "
@@ -127,11 +138,12 @@ def _say(text: str) -> None:
 
 
 def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool = False,
-         seed: int = 0, animation: bool = True) -> int:
+         seed: int = 0, animation: bool = True, body: str | None = None) -> int:
     """Simulate the built-in scene ``name``; write ``trajectories.png``, ``summary.json``
     and (unless ``animation=False``) ``animation.gif`` into ``out`` (default
-    ``./aerodiff-out/NAME``). Returns 0 on success, 1 if the run turned non-finite (the
-    files are written either way)."""
+    ``./aerodiff-out/NAME``). ``body``: ``"leaves"`` or ``"particles"`` for the scenes
+    that have both (None: the scene's default). Returns 0 on success, 1 if the run turned
+    non-finite (the files are written either way)."""
     from . import __version__
     from .sim import RESULTS, simulate
 
@@ -139,7 +151,7 @@ def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool
     t_start = time.perf_counter()
     _say(f"aerodiff {__version__}: demo {name!r}: {scenes.describe(name)}")
     _say(f"building the scene ({'small' if small else 'full'} size, seed {seed}) ...")
-    scene, settings = scenes.get(name, small=small, seed=seed)
+    scene, settings = scenes.get(name, small=small, seed=seed, **_body(body))
     build_s = time.perf_counter() - t_start
     groups = ", ".join(f"{k} ({type(g).__name__})" for k, g in scene.flow.groups.items())
     bodies = ", ".join(f"{k}: {b.count} {type(b).__name__.lower()}"
@@ -192,14 +204,20 @@ def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool
     return 0 if ok else 1
 
 
+def _body(body: str | None) -> dict:
+    return {} if body is None else {"body": body}
+
+
 def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
-               small: bool = False, seed: int = 0, animation: bool = True) -> int:
+               small: bool = False, seed: int = 0, animation: bool = True,
+               body: str | None = None) -> int:
     """Solve the built-in design problem ``name`` (:func:`aerodiff.scenes.problem`) from its
     rough initial design, showing progress; write ``trajectories.png`` (before and after),
     ``report.json`` (targets met before, after and on held-out bodies, parameters,
     statistics, history) and (unless ``animation=False``) ``animation.gif`` (the solved
-    design, its targets drawn) into ``out`` (default ``./aerodiff-out/NAME``). Returns 0
-    once the files are written (the report says how well the design meets its targets)."""
+    design, its targets drawn) into ``out`` (default ``./aerodiff-out/NAME``). ``body`` as
+    for :func:`demo`. Returns 0 once the files are written (the report says how well the
+    design meets its targets)."""
     from . import __version__
     from .design.solve import solve as solve_design
 
@@ -207,7 +225,7 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     _say(f"aerodiff {__version__}: demo {name!r} (a design problem, solved): "
          f"{scenes.describe(name)}")
     _say(f"building the problem ({'small' if small else 'full'} size, seed {seed}) ...")
-    problem = scenes.problem(name, small=small, seed=seed)
+    problem = scenes.problem(name, small=small, seed=seed, **_body(body))
     _say("  targets: " + "; ".join(t.label for t in problem.targets))
     _say(f"  free: {', '.join(problem.free.names)}")
     t0 = time.perf_counter()

@@ -436,6 +436,11 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
     return scene, _settings([scene], t1=4.0, dt=1 / 240, save_every=4)
 
 
+LEAF_ENTRY_PENALTY = 2.0
+"""The cyclone bin's :class:`Capture` ``entry_penalty`` for six-triangle leaves (solved with
+shadow gradients): 98% caught with it, 55% without; particles (exact gradients) do better
+without it (91% against 45%)."""
+
 # Bounds of the cyclone bin's free parameters (see cyclone_bin_problem); the strongest flow
 # they allow sets the problem's substeps.
 _CYCLONE_BOUNDS = {
@@ -451,7 +456,7 @@ _CYCLONE_BOUNDS = {
 
 @register_problem("cyclone_bin")
 def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False,
-                        body: str = "particles", max_steps: int | None = None) -> Problem:
+                        body: str = "leaves", max_steps: int | None = None) -> Problem:
     """Solve the cyclone bin: every body captured by the bin's mouth by t = 4 s.
 
     Targets: ``Capture("leaves", BIN_MOUTH, by=4.0)``, the goal, and one
@@ -462,7 +467,10 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     the rim instead (seed 0, 100 particle leaves: 96% captured and 98% held out, against 89%
     and 89% without; seed 1: 88% and 78% against 77% and 71%). Bodies that were captured
     drift out through the (absent) walls afterwards, so the wall targets report few bodies
-    "met": they shape the solve; the Capture is what counts.
+    "met": they shape the solve; the Capture is what counts. For six-triangle leaves the
+    Capture also charges a leaf that went in through the wall (``entry_penalty`` =
+    :data:`LEAF_ENTRY_PENALTY`): with shadow gradients the walls alone let the loss fall
+    while fewer leaves were caught.
 
     Free (15 values), with bounds:
 
@@ -480,10 +488,13 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
 
     The held-out bodies are of seed ``seed + 1``.
 
-    ``body`` defaults to particle leaves: the sensitivities of six-triangle leaves tumbling
-    for 4 s grow by 5 to over 38 orders of magnitude (a chaotic flight; in float32 the
-    Jacobian overflows), so their exact gradients are no guide, while particles' stay of
-    order 1-10. Solve the particles, then judge the design on leaves.
+    ``body`` defaults to six-triangle leaves, solved with shadow-particle gradients
+    (``options["gradients"] = "shadow"``, :mod:`~aerodiff.design.shadow`): the exact
+    sensitivities of leaves tumbling for 4 s grow by 5 to over 38 orders of magnitude (a
+    chaotic flight; in float32 the Jacobian overflows) and are no guide to the solver, while
+    the fraction of leaves a design catches changes smoothly. Seed 0, 100 leaves: 35% -> 98%
+    captured, 92% of held-out leaves, in 35 s. Particle leaves (``body="particles"``) keep
+    exact gradients.
 
     Arguments:
         n, seed, small, body: as for :func:`cyclone_bin`.
@@ -498,7 +509,8 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     n = scene.bodies["leaves"].count
     return Problem(
         scene=scene,
-        targets=(Capture("leaves", BIN_MOUTH, by=4.0),
+        targets=(Capture("leaves", BIN_MOUTH, by=4.0,
+                         entry_penalty=LEAF_ENTRY_PENALTY if body == "leaves" else 0.0),
                  *(Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT) for wall in BIN_WALLS)),
         goals=(0,),
         free=fp,

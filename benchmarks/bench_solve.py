@@ -67,8 +67,9 @@ def run_aerodiff(problem, max_steps):
     }
 
 
-def run_scipy(problem, budget_s, goal):
-    """L-BFGS-B with 2-point finite differences on 0.5 |r|^2, stopped at the time budget."""
+def run_scipy(problem, budget_s, goal, fd_step=1e-4):
+    """L-BFGS-B with 2-point finite differences (step ``fd_step`` in the dimensionless
+    variables) on 0.5 |r|^2, stopped at the time budget."""
     import scipy.optimize
 
     import aerodiff as ad
@@ -93,6 +94,7 @@ def run_scipy(problem, budget_s, goal):
     jax.block_until_ready(loss(flat0))
     compile_s = time.perf_counter() - t0
     trace = []
+    evaluations = [0]
     start = time.perf_counter()
 
     class Budget(Exception):
@@ -101,6 +103,7 @@ def run_scipy(problem, budget_s, goal):
     def fun(x):
         if time.perf_counter() - start > budget_s:
             raise Budget
+        evaluations[0] += 1
         return float(loss(jnp.asarray(x, flat0.dtype)))
 
     def callback(xk):
@@ -109,7 +112,7 @@ def run_scipy(problem, budget_s, goal):
     x = np.asarray(flat0, np.float64)
     try:
         out = scipy.optimize.minimize(fun, x, method="L-BFGS-B", callback=callback,
-                                      options={"maxiter": 10_000, "eps": 1e-4})
+                                      options={"maxiter": 10_000, "eps": fd_step})
         x = out.x
     except Budget:
         if trace:
@@ -121,7 +124,8 @@ def run_scipy(problem, budget_s, goal):
             reached = t
             break
     final = _success(problem, free.apply(scene, unravel(jnp.asarray(x, flat0.dtype))))
-    return {"compile_s": compile_s, "iterations": len(trace), "budget_s": budget_s,
+    return {"compile_s": compile_s, "iterations": len(trace), "evaluations": evaluations[0],
+            "fd_step": fd_step, "budget_s": budget_s,
             "success_at_budget": final, "seconds_to_goal": reached}
 
 
@@ -136,6 +140,8 @@ def main(argv=None):
     parser.add_argument("--budget-factor", type=float, default=1.0,
                         help="scipy's time budget as a multiple of aerodiff's time")
     parser.add_argument("--no-scipy", action="store_true")
+    parser.add_argument("--fd-step", type=float, default=1e-4,
+                        help="scipy's finite-difference step in the dimensionless variables")
     parser.add_argument("--out")
     args = parser.parse_args(argv)
     from aerodiff import scenes
@@ -146,7 +152,8 @@ def main(argv=None):
     out = {"problem": args.problem, "small": args.small, "body": args.body, "aerodiff": ours,
            "cpu_count": jax.local_device_count(), "backend": jax.default_backend()}
     if not args.no_scipy:
-        theirs = run_scipy(problem, args.budget_factor * ours["seconds"], ours["success"])
+        theirs = run_scipy(problem, args.budget_factor * ours["seconds"], ours["success"],
+                           args.fd_step)
         out["scipy_lbfgsb_fd"] = theirs
         if theirs["seconds_to_goal"]:
             out["time_ratio_scipy_over_aerodiff"] = theirs["seconds_to_goal"] / ours["seconds"]

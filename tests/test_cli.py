@@ -144,6 +144,8 @@ def test_unknown_scene_fails_and_lists_the_valid_ones(tmp_path):
     ([], "required"),
     (["render"], "invalid choice"),
     (["demo", "--bogus"], "unrecognized arguments"),
+    (["demo", "--body", "dust"], "invalid choice: 'dust'"),
+    (["demo", "leaves", "--body", "particles"], "--body: the scene 'leaves' has one kind"),
 ])
 def test_bad_arguments_give_argparse_errors(argv, message):
     status, _, stderr = run(argv)
@@ -463,6 +465,16 @@ def test_demo_solves_a_design_problem(tmp_path, capsys):
     frames = _gif_frames(out / "animation.gif")  # the solved design, 4 frames per second
     assert len(frames) == round(scenes.get("path", small=True)[1].t1 * 4) + 1
     assert np.abs(frames[-1] - frames[0]).max() > 0.2
+
+
+def test_demo_body_option_picks_particle_leaves(tmp_path):
+    """`--body particles` on the cyclone bin: 30 particle leaves at test size (12 leaves)."""
+    out = tmp_path / "cyclone_bin"
+    argv = ["demo", "cyclone_bin", "--small", "--forward", "--no-animation", "--out", str(out)]
+    assert cli.main([*argv, "--body", "particles"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["bodies"]["leaves"]["count"] == 30
+    assert summary["parameters"]["bodies"]["leaves"]["type"] == "Particles"
 
 
 def test_demo_no_animation(tmp_path):

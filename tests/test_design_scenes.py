@@ -46,7 +46,7 @@ def cyclone_leaves():
 
 @pytest.fixture(scope="module")
 def cyclone_solve():
-    return _solved("cyclone_bin", small=True)
+    return _solved("cyclone_bin", small=True, body="particles")
 
 
 @pytest.fixture(scope="module")

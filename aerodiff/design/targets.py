@@ -40,10 +40,6 @@ HINGE_WIDTH = 0.005
 FRONT_PENALTY = 1.0
 """Weight of the "approach from the front" term of a mouth :class:`Capture`'s gap."""
 
-ENTRY_PENALTY = 2.0
-"""Weight of the depth (m) below a mouth at which a body went into the bin through its wall
-(bodies pass through walls), added to that body's :class:`Capture` gap."""
-
 
 def smooth_hinge(s: Float[ArrayLike, "..."], width: float = HINGE_WIDTH) -> Float[Array, "..."]:
     """max(s, 0) with a rounded corner: 0 for s <= 0, s^2 / (2 width) for 0 < s < width and
@@ -462,6 +458,9 @@ class Capture(AbstractTarget):
         indices: the selected bodies of the group, None for all.
         weight: factor on the residuals.
         softness: m, the temperature tau of the soft minimum over time (> 0).
+        entry_penalty: for a mouth, the weight (>= 0, dimensionless) of the depth below the
+            mouth at which a body went into the bin through its wall; 0 (default): no such
+            term.
 
     Mouth (Disk): a body is captured when its centroid crosses the disk's plane from the front
     (+normal) side to the back within the radius at some time t <= by (frames joined by
@@ -482,6 +481,15 @@ class Capture(AbstractTarget):
     one by at most tau log(S), so the residual may reach 0 a little (about tau) before a body
     is captured; ``met`` is the exact criterion.
 
+    Bodies pass through a bin's wall. A body that was behind the mouth within its radius
+    before any capture went in through the wall and is not captured (``met``). With
+    ``entry_penalty`` > 0 its residual says so: only its segments up to its way in count,
+    and it pays ``entry_penalty`` times the depth below the plane at which it went in (else
+    its nearest segment, just outside the rim, makes it look nearly captured). That helped
+    the shadow-gradient solve of tumbling leaves (cyclone bin: 55% -> 98% caught with 2.0) and
+    hurt the exact-gradient solve of particles (91% -> 45%), which the bin's wall targets
+    serve better; see ``docs/architecture.md``.
+
     Volume: captured when inside at ``by``; residual
     ``weight * goal_hinge(region.signed_distance(centroid(by)))``.
     """
@@ -492,14 +500,17 @@ class Capture(AbstractTarget):
     indices: tuple[int, ...] | None = eqx.field(static=True)
     weight: float = eqx.field(static=True)
     softness: float = eqx.field(static=True)
+    entry_penalty: float = eqx.field(static=True)
 
     def __init__(self, bodies: str, region: AbstractRegion, by: float, *,
                  indices: Sequence[int] | None = None, weight: float = 1.0,
-                 softness: float = 0.01):
+                 softness: float = 0.01, entry_penalty: float = 0.0):
         self.bodies, self.indices, self.weight = _check_common("Capture", bodies, indices, weight)
         self.region = _check_region("Capture", bodies, region)
         self.by = _check_number(f"Capture({bodies})", "by", by)
         self.softness = _check_number(f"Capture({bodies})", "softness", softness, positive=True)
+        self.entry_penalty = _check_number(f"Capture({bodies})", "entry_penalty",
+                                           entry_penalty, minimum=0.0)
 
     @property
     def label(self) -> str:
@@ -530,25 +541,24 @@ class Capture(AbstractTarget):
                             jnp.maximum(hb, 0.0)], -1)
         gap = _norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)  # (S, B)
         tau = self.softness
-        # Segments after the deadline drop out, and so do those after the body was inside the
-        # bin (through its wall), which met() does not count either; a finite stand-in keeps
-        # the gradient clean. The first segment always counts (a body that starts in the bin
-        # is scored by it).
-        was_inside = _was_inside(disk, a)
-        keep = valid[:, None] & ~was_inside
-        keep = keep.at[0].set(valid[0])
+        # Segments after the deadline drop out; a finite stand-in keeps the gradient clean.
+        keep = valid[:, None]
+        if self.entry_penalty:
+            # Nor do those after the body was in the bin through its wall (the first always
+            # counts: a body that starts in the bin is scored by it).
+            was_inside = _was_inside(disk, a)
+            keep = (keep & ~was_inside).at[0].set(valid[0])
         z = jnp.where(keep, -gap / tau, -1e30)
         soft_min = -tau * jax.nn.logsumexp(z, axis=0)
-        # A body that went in through the wall before any capture came close to the mouth
-        # (its rim) without being caught: it also pays the depth below the mouth at which it
-        # went in, so that the residual does not call it nearly captured.
+        if not self.entry_penalty:
+            return self.weight * goal_hinge(soft_min)
         crossed = _crossed_disk(disk, a, b, front_to_back=True) & valid[:, None]
         entry = (valid[:, None] & (hb < 0) & (disk.radial_distance(b) < disk.radius)
                  & ~was_inside & ~crossed)
         before_capture = jnp.cumsum(crossed & ~was_inside, axis=0) == 0
         first_entry = entry & before_capture & (jnp.cumsum(entry, axis=0) == 1)
         depth = jnp.sum(jnp.where(first_entry, -hb, 0.0), axis=0)
-        return self.weight * goal_hinge(soft_min + ENTRY_PENALTY * depth)
+        return self.weight * goal_hinge(soft_min + self.entry_penalty * depth)
 
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
         c = self._centroids(traj)

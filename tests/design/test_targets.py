@@ -165,11 +165,10 @@ def test_capture_from_front_only_and_within_radius():
     tr = traj(TIMES, np.stack([down, up, beside], 1))
     cap = Capture("leaves", MOUTH, by=2.0, softness=1e-4)
     np.testing.assert_array_equal(met(cap, tr), [True, False, False])
-    # Down: the two segments on either side of the crossing have gap 0; beside: 0.7 m outside
-    # the rim (two equal gaps: soft minimum gap - tau log 2). Up starts inside the bin, so
-    # only its first segment counts: it starts 1 m behind the plane (gap 1).
+    # From behind: the segments on either side of the crossing rise 0.5 m (gap 0.5);
+    # beside: 0.7 m outside the rim. Soft minimum of two equal gaps: gap - tau log 2.
     np.testing.assert_allclose(
-        res(cap, tr), [goal(0.0 - 1e-4 * math.log(2)), goal(1.0), goal(0.7 - 1e-4 * math.log(2))],
+        res(cap, tr), [goal(gap - 1e-4 * math.log(2)) for gap in (0.0, 0.5, 0.7)],
         atol=2e-6)
 
 
@@ -177,20 +176,30 @@ def test_capture_charges_entering_through_the_wall():
     # Level at 0.2 m below the mouth's plane, straight through the bin's side and out the
     # other: never captured. Frames every 0.1 m from x = -1 m. Its nearest segment is the
     # one that goes in, from the rim (x = -0.3 m) to x = -0.2 m: no radial excess, 0.2 m
-    # behind the plane (gap FRONT_PENALTY * 0.2). It also pays ENTRY_PENALTY times the
+    # behind the plane (gap FRONT_PENALTY * 0.2). It also pays entry_penalty (2) times the
     # 0.2 m depth at which it went in; later segments (inside, then out) do not count.
     times = np.linspace(0.0, 2.0, 21)
     side = line([-1.0, 0.0, -0.2], [1.0, 0.0, -0.2], times, 0, 2)
     above = line([-1.0, 0.0, 0.2], [1.0, 0.0, 0.2], times, 0, 2)  # never enters: no charge
-    cap = Capture("leaves", MOUTH, by=2.0, softness=1e-4)
+    cap = Capture("leaves", MOUTH, by=2.0, softness=1e-4, entry_penalty=2.0)
     tr = traj(times, np.stack([side, above], 1))
     assert not np.any(met(cap, tr))
     r = np.asarray(res(cap, tr))
-    targets_mod = ad.design.targets
-    expected_side = goal((targets_mod.FRONT_PENALTY + targets_mod.ENTRY_PENALTY) * 0.2)
+    expected_side = goal((ad.design.targets.FRONT_PENALTY + 2.0) * 0.2)
     np.testing.assert_allclose(r[0], expected_side, atol=1e-3)
     # above: it passes 0.2 m over the mouth without crossing: the nearest end is 0.2 m up
     np.testing.assert_allclose(r[1], goal(0.2), atol=1e-3)
+
+
+def test_capture_entry_penalty_is_off_by_default_and_checked():
+    times = np.linspace(0.0, 2.0, 21)
+    side = line([-1.0, 0.0, -0.2], [1.0, 0.0, -0.2], times, 0, 2)[:, None]
+    plain = Capture("leaves", MOUTH, by=2.0, softness=1e-4)
+    # default: every segment counts, the nearest (inside the bin) has gap 0.2 behind the plane
+    np.testing.assert_allclose(np.asarray(res(plain, traj(times, side)))[0],
+                               goal(0.2 - 1e-4 * np.log(5)), atol=1e-3)
+    with pytest.raises(ValueError, match=r"Capture\(leaves\): entry_penalty must be >= 0"):
+        Capture("leaves", MOUTH, by=2.0, entry_penalty=-1.0)
 
 
 def test_capture_does_not_count_a_body_that_was_already_inside():
@@ -223,7 +232,6 @@ def test_capture_slope_far_away():
         ([0.0, 0.0, 5.0], [0.0, 0.0, 1.0], 5.0),
         ([4.0, 3.0, 2.0], np.array([0.8 * 4.7, 0.6 * 4.7, 2.0]) / math.hypot(4.7, 2.0),
          math.hypot(4.7, 2.0)),
-        ([4.0, 3.0, -2.0], [0.8, 0.6, -1.0], 4.7 + 2.0),  # behind the plane, outside the rim
         ([0.0, 0.0, -3.0], [0.0, 0.0, -1.0], 3.0),
     ]
     cap = Capture("leaves", MOUTH, by=2.0)
@@ -231,12 +239,8 @@ def test_capture_slope_far_away():
     for x, slope, gap in cases:
         c = np.tile(np.asarray(x, float), (5, 1, 1))
         r, g = value_and_grad(jnp.asarray(c))
-        # 4 equal segments: soft minimum = gap - tau log 4; a body in the bin (behind the
-        # mouth, within its radius) is scored by its first segment only
-        inside = x[2] < 0 and math.hypot(x[0], x[1]) < MOUTH.radius
-        n_segments = 1 if inside else 4
-        np.testing.assert_allclose(r, gap - cap.softness * math.log(n_segments) + W / 2,
-                                   rtol=1e-5)
+        # 4 equal segments: soft minimum = gap - tau log 4
+        np.testing.assert_allclose(r, gap - cap.softness * math.log(4) + W / 2, rtol=1e-5)
         np.testing.assert_allclose(jnp.sum(g, axis=(0, 1)), slope, atol=1e-5)
 
 
