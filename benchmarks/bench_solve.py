@@ -9,10 +9,10 @@ Reported (JSON on stdout): aerodiff's iterations, seconds, seconds per iteration
 final and held-out success rates; scipy's success rate at aerodiff's time budget and the time it
 took to reach aerodiff's final success rate (or null), and the ratio.
 
-    python benchmarks/bench_solve.py                      # cyclone_bin, full size
+    python benchmarks/bench_solve.py                      # cyclone_bin, six-triangle leaves
     python benchmarks/bench_solve.py --small              # a quick smoke run
     python benchmarks/bench_solve.py --problem path --budget-factor 2
-    python benchmarks/bench_solve.py --body leaves        # six-triangle leaves
+    python benchmarks/bench_solve.py --body particles     # point leaves
 """
 
 from __future__ import annotations
