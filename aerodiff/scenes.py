@@ -438,8 +438,8 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
 
 LEAF_ENTRY_PENALTY = 2.0
 """The cyclone bin's :class:`Capture` ``entry_penalty`` for six-triangle leaves (solved with
-shadow gradients): 98% caught with it, 55% without; particles (exact gradients) do better
-without it (91% against 45%)."""
+shadow gradients): in one solve 98% caught with it, 55% without; particles (exact gradients)
+do better without it (91-96% against 45%)."""
 
 # Bounds of the cyclone bin's free parameters (see cyclone_bin_problem); the strongest flow
 # they allow sets the problem's substeps.
@@ -492,9 +492,9 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     (``options["gradients"] = "shadow"``, :mod:`~aerodiff.design.shadow`): the exact
     sensitivities of leaves tumbling for 4 s grow by 5 to over 38 orders of magnitude (a
     chaotic flight; in float32 the Jacobian overflows) and are no guide to the solver, while
-    the fraction of leaves a design catches changes smoothly. Seed 0, 100 leaves: 35% -> 98%
-    captured, 92% of held-out leaves, in 35 s. Particle leaves (``body="particles"``) keep
-    exact gradients.
+    the fraction of leaves a design catches changes smoothly. Seed 0, 100 leaves: 35% -> 94%
+    captured, 91% of held-out leaves, in 35 s (other draws: ``docs/architecture.md``).
+    Particle leaves (``body="particles"``) keep exact gradients.
 
     Arguments:
         n, seed, small, body: as for :func:`cyclone_bin`.

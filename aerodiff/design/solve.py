@@ -96,15 +96,27 @@ _SOLVERS = {
 }
 
 
-def _make_solver(solver, rtol, atol):
+# With shadow gradients the loss is noisy at small scales (a small change of the flow flips a
+# few chaotic flights), so the named trust-region solvers accept a step that raises the loss
+# by up to its predicted decrease and halve the region on a rejection (optimistix: cut 0.01,
+# factor 0.25). Over four draws of the cyclone bin's leaves: 87.5% held out on average
+# against 84.25%, three draws past 90% caught against two. solve() keeps the best design.
+NOISY_TRUST_REGION = {"low_cutoff": -1.0, "low_constant": 0.5}
+
+
+def _make_solver(solver, rtol, atol, noisy: bool = False):
     if isinstance(solver, str):
         try:
-            return _SOLVERS[solver](rtol, atol)
+            made = _SOLVERS[solver](rtol, atol)
         except KeyError:
             raise ValueError(
                 f"solve: unknown solver {solver!r}; choose one of {sorted(_SOLVERS)} "
                 "or pass an optimistix least-squares solver or minimiser"
             ) from None
+        if noisy and isinstance(getattr(made, "search", None), optx.ClassicalTrustRegion):
+            made = eqx.tree_at(lambda s: s.search, made,
+                               optx.ClassicalTrustRegion(**NOISY_TRUST_REGION))
+        return made
     if isinstance(solver, optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser):
         return solver
     raise TypeError(f"solve: solver must be a name or an optimistix solver, got {solver!r}")
@@ -176,7 +188,10 @@ def solve(
             derivatives of a point particle with drag rate ``shadow_rate`` (1/s) moving along
             its path (:mod:`~aerodiff.design.shadow`). Use it for six-triangle leaves, whose
             tumbling flight makes exact derivatives grow by orders of magnitude over
-            seconds (chaos) and useless to the solver; particles rarely need it.
+            seconds (chaos) and useless to the solver; particles rarely need it. The loss
+            of such bodies is noisy at small scales, so with shadow gradients the named
+            trust-region solvers (``"levenberg_marquardt"``, ``"dogleg"``) accept steps
+            that raise it by up to their predicted decrease (:data:`NOISY_TRUST_REGION`).
         shadow_rate: the shadow particles' drag rate in 1/s (> 0), default 0.5.
         ensemble: optional list of alternative ``bodies`` dicts (same groups and sizes as
             ``scene.bodies``); the design is optimised over all of them at once.
@@ -214,7 +229,7 @@ def solve(
         raise ValueError(f"solve: max_steps must be a positive integer, got {max_steps!r}")
     if regularisation < 0:
         raise ValueError(f"solve: regularisation must be >= 0, got {regularisation!r}")
-    opt = _make_solver(solver, rtol, atol)
+    opt = _make_solver(solver, rtol, atol, noisy=gradients == "shadow")
     n_steps = round(t1 / dt)
     save_every = _frame_stride(n_steps, dt, frame_rate)
     sim_kwargs = dict(save_every=save_every, substeps=substeps, checkpoint=checkpoint,

@@ -4,6 +4,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 
 import aerodiff as ad
@@ -129,3 +130,16 @@ def test_shadow_solve_catches_more_six_triangle_leaves():
     assert after >= before + 5, (before, after, res.message)
     assert res.stats["gradients"] == "shadow"
     assert res.history[-1]["best_loss"] < res.history[0]["loss"]
+
+
+def test_shadow_gradients_make_the_trust_region_tolerate_noise():
+    from aerodiff.design.solve import NOISY_TRUST_REGION, _make_solver
+
+    plain = _make_solver("levenberg_marquardt", 1e-4, 1e-6)
+    noisy = _make_solver("levenberg_marquardt", 1e-4, 1e-6, noisy=True)
+    assert float(plain.search.low_cutoff) > 0
+    assert float(noisy.search.low_cutoff) == NOISY_TRUST_REGION["low_cutoff"] < 0
+    assert float(noisy.search.low_constant) == NOISY_TRUST_REGION["low_constant"]
+    # an instance given by the user is left as it is
+    mine = optx.LevenbergMarquardt(rtol=1e-3, atol=1e-5)
+    assert _make_solver(mine, 1e-4, 1e-6, noisy=True) is mine
