@@ -551,9 +551,9 @@ def test_to_spec_refuses_leaves_without_a_recipe_or_with_a_wrong_one():
         io.to_spec(scene, targets, None, recipes=recipes)
 
 
-@pytest.mark.parametrize("name, size", [("path", {}), ("cyclone_bin", {}),
+@pytest.mark.parametrize("name, size", [("path", {}), ("cyclone_bin", {"body": "particles"}),
                                         ("cyclone_bin", {"body": "leaves", "n": 2})],
-                         ids=["path", "cyclone_bin", "cyclone_bin-leaves"])
+                         ids=["path", "cyclone_bin-particles", "cyclone_bin-leaves"])
 def test_built_in_problem_saves_and_loads_back(tmp_path, name, size):
     p = ad.scenes.problem(name, small=True, **size)
     saved = p.to_io()
@@ -566,6 +566,12 @@ def test_built_in_problem_saves_and_loads_back(tmp_path, name, size):
     assert eqx.tree_equal(loaded.holdout, p.holdout)
     assert loaded.settings.substeps == p.settings.substeps
     assert loaded.settings.max_steps == p.options["max_steps"]
+    # the leaf problem's shadow gradients and wall-entry charge travel with the file
+    assert loaded.settings.gradients == p.options.get("gradients", "exact")
+    assert loaded.settings.solve_kwargs()["gradients"] == loaded.settings.gradients
+    if name == "cyclone_bin":
+        assert loaded.targets[0].entry_penalty == p.targets[0].entry_penalty
+        assert (p.targets[0].entry_penalty > 0) == (size["body"] == "leaves")
     # a changed flow (as a solve gives) is written by with_solution
     group = "attractor" if name == "path" else "inhale"
     solved = eqx.tree_at(lambda s: s.flow.groups[group].strength, p.scene, jnp.array([-9.0]))
