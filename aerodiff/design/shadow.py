@@ -16,7 +16,8 @@ so a change of the flow at the places and times the body passed moves it by what
 particle with a relaxation time of 1 / rate would feel. That is a smoothed, biased but
 stable sensitivity: it grows like a particle's (by factors of 1-10), whatever the leaf does.
 A small rate (slow relaxation) remembers the flow along a long stretch of the path; the
-default 0.5 1/s (2 s) did best on the cyclone bin.
+default 0.5 1/s (2 s) did best over four draws of the cyclone bin (1.0 and 0.25 won at
+some draws and lost badly at others; ``docs/architecture.md``).
 
 Targets see centroids only, so a shadow trajectory gives every target its exact value with
 the shadow's slope. :func:`~aerodiff.design.solve.solve` uses it with

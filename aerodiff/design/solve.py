@@ -192,6 +192,7 @@ def solve(
             of such bodies is noisy at small scales, so with shadow gradients the named
             trust-region solvers (``"levenberg_marquardt"``, ``"dogleg"``) accept steps
             that raise it by up to their predicted decrease (:data:`NOISY_TRUST_REGION`).
+            Shadow particles see the flow and gravity, so only those may be free.
         shadow_rate: the shadow particles' drag rate in 1/s (> 0), default 0.5.
         ensemble: optional list of alternative ``bodies`` dicts (same groups and sizes as
             ``scene.bodies``); the design is optimised over all of them at once.
@@ -225,6 +226,13 @@ def solve(
     if gradients not in ("exact", "shadow"):
         raise ValueError(f"solve: gradients must be 'exact' or 'shadow', got {gradients!r}")
     shadow_rate = check_shadow_rate(shadow_rate, "solve: shadow_rate")
+    if gradients == "shadow" and isinstance(free, FreeParameters):
+        # the shadow particles see the flow (and gravity), not the bodies or the ground
+        others = [n for n in free.names if not n.startswith("flow.") and n != "gravity"]
+        if others:
+            raise ValueError(
+                f"solve: gradients='shadow' differentiates the flow and gravity only; free "
+                f"{', '.join(others)} would get no slope (use gradients='exact')")
     if not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"solve: max_steps must be a positive integer, got {max_steps!r}")
     if regularisation < 0:

@@ -117,6 +117,9 @@ def test_solve_rejects_bad_gradients_before_tracing():
     with pytest.raises(ValueError, match="solve: shadow_rate must be a positive number"):
         ad.solve(p.scene, p.targets, p.free, **{**kwargs, "gradients": "shadow",
                                                 "shadow_rate": 0.0})
+    bodies_free = ad.free(p.scene, "flow.wind.velocity", "bodies.leaves.normal_drag")
+    with pytest.raises(ValueError, match=r"gravity only; free bodies\.leaves\.normal_drag"):
+        ad.solve(p.scene, p.targets, bodies_free, **{**kwargs, "gradients": "shadow"})
 
 
 def test_shadow_solve_catches_more_six_triangle_leaves():
