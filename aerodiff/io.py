@@ -673,6 +673,8 @@ def _target(at: _Where, table, scene: Scene, t1: float) -> AbstractTarget:
             kwargs[key] = _string(at, key, v, sorted(scene.bodies))
         elif key == "region":
             kwargs[key] = _region(at, key, v)
+        elif key == "name":
+            kwargs[key] = _string(at, key, v)
         elif key == "indices":
             if not isinstance(v, list) or not v:
                 raise at.error(key, f"expected a non-empty list of body indices, got {_show(v)}")

@@ -368,6 +368,10 @@ BIN_WALLS = (
 """The air just outside the bin's side, 15 cm thick, up to 5 cm below its rim (four boxes
 around the mouth's square): where a body below the rim would hit the bin's wall."""
 
+BIN_WALL_NAMES = ("bin wall, upwind (-x)", "bin wall, downwind (+x)", "bin wall, -y",
+                  "bin wall, +y")
+"""The names of the ``cyclone_bin`` problem's wall targets, one per box of :data:`BIN_WALLS`."""
+
 WALL_WEIGHT = 0.05
 """Weight of the ``cyclone_bin`` problem's wall targets (see :func:`cyclone_bin_problem`)."""
 
@@ -459,8 +463,9 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
                         body: str = "leaves", max_steps: int | None = None) -> Problem:
     """Solve the cyclone bin: every body captured by the bin's mouth by t = 4 s.
 
-    Targets: ``Capture("leaves", BIN_MOUTH, by=4.0)``, the goal, and one
-    ``Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT)`` per box of :data:`BIN_WALLS`.
+    Targets: ``Capture("leaves", BIN_MOUTH, by=4.0, name="mouth")``, the goal, and one
+    ``Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT)`` per box of :data:`BIN_WALLS`,
+    named by :data:`BIN_WALL_NAMES`.
     Bodies pass through the bin (there are no solid obstacles), so without the walls the
     sink draws the leaves that arrive low in through the side, which the Capture does not
     count but whose gap it leaves small; the weak wall targets make the solve lift them over
@@ -509,9 +514,10 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     n = scene.bodies["leaves"].count
     return Problem(
         scene=scene,
-        targets=(Capture("leaves", BIN_MOUTH, by=4.0,
+        targets=(Capture("leaves", BIN_MOUTH, by=4.0, name="mouth",
                          entry_penalty=LEAF_ENTRY_PENALTY if body == "leaves" else 0.0),
-                 *(Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT) for wall in BIN_WALLS)),
+                 *(Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT, name=wall_name)
+                   for wall, wall_name in zip(BIN_WALLS, BIN_WALL_NAMES, strict=True))),
         goals=(0,),
         free=fp,
         settings=_settings([scene, strongest], settings.t1, settings.dt, settings.save_every),

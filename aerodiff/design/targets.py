@@ -161,6 +161,14 @@ def _time_text(t: float) -> str:
     return f"{float(f'{float(t):.6g}')} s"  # 6 digits: float32 times print as typed
 
 
+def _check_name(kind: str, bodies: str, name) -> str | None:
+    if name is None:
+        return None
+    if not isinstance(name, str) or not name.strip():
+        raise TypeError(f"{kind}({bodies}): name must be a non-empty str or None, got {name!r}")
+    return name
+
+
 def _check_common(kind: str, bodies, indices, weight):
     if not isinstance(bodies, str) or not bodies:
         raise TypeError(f"{kind}: bodies must be the name of a body group (a str), got {bodies!r}")
@@ -230,16 +238,25 @@ class AbstractTarget(eqx.Module):
         bodies: name of the body group in the scene (static).
         indices: the selected bodies of the group (static), None for all of them.
         weight: factor on every residual (static, >= 0; 0 keeps a target in reports only).
+        name: what the target is to the animator (static), e.g. ``"bin wall, upwind"``; it
+            heads the target's label. None for none.
     """
 
     bodies: eqx.AbstractVar[str]
     indices: eqx.AbstractVar[tuple[int, ...] | None]
     weight: eqx.AbstractVar[float]
+    name: eqx.AbstractVar[str | None]
 
     @property
-    @abc.abstractmethod
     def label(self) -> str:
-        """A short description for reports and errors, e.g. 'Capture(leaves, Disk, by=4.0 s)'."""
+        """A short description for reports and errors, e.g. 'Capture(leaves, Disk, by=4.0 s)',
+        after the target's name if it has one ('mouth: Capture(...)')."""
+        text = self._kind_label()
+        return f"{self.name}: {text}" if self.name else text
+
+    @abc.abstractmethod
+    def _kind_label(self) -> str:
+        """The label without the name."""
 
     @abc.abstractmethod
     def residuals(self, traj: Trajectory) -> Float[Array, " R"]:
@@ -301,6 +318,7 @@ class Keyframe(AbstractTarget):
             Disk (flat: a body within ``HINGE_WIDTH`` of it counts as on it).
         indices: the selected bodies of the group, None for all.
         weight: factor on the residuals.
+        name: what the target is (e.g. "mouth"), heading its label; None for none.
 
     Residuals (B,): ``weight * goal_hinge(region.signed_distance(centroid(time)))``.
     """
@@ -310,15 +328,17 @@ class Keyframe(AbstractTarget):
     region: AbstractRegion
     indices: tuple[int, ...] | None = eqx.field(static=True)
     weight: float = eqx.field(static=True)
+    name: str | None = eqx.field(static=True)
 
     def __init__(self, bodies: str, time: float, region: AbstractRegion, *,
-                 indices: Sequence[int] | None = None, weight: float = 1.0):
+                 indices: Sequence[int] | None = None, weight: float = 1.0,
+                 name: str | None = None):
         self.bodies, self.indices, self.weight = _check_common("Keyframe", bodies, indices, weight)
+        self.name = _check_name("Keyframe", bodies, name)
         self.time = _check_number(f"Keyframe({bodies})", "time", time)
         self.region = _check_region("Keyframe", bodies, region)
 
-    @property
-    def label(self) -> str:
+    def _kind_label(self) -> str:
         return (f"Keyframe({self._group_text()}, {_region_name(self.region)}, "
                 f"t={_time_text(self.time)})")
 
@@ -356,6 +376,7 @@ class Path(AbstractTarget):
         tolerance: m, how far from the path a body may be (> 0).
         spline: a C1 Catmull-Rom spline through the key points instead of a polyline.
         weight: factor on the residuals.
+        name: what the target is (e.g. "mouth"), heading its label; None for none.
 
     Each selected body follows the path on its own (not the group's mean). Residuals, each
     ``weight * goal_hinge(|centroid - path| - tolerance)``:
@@ -375,10 +396,13 @@ class Path(AbstractTarget):
     tolerance: float = eqx.field(static=True)
     spline: bool = eqx.field(static=True)
     weight: float = eqx.field(static=True)
+    name: str | None = eqx.field(static=True)
 
     def __init__(self, bodies: str, points, times, *, indices: Sequence[int] | None = None,
-                 tolerance: float = 0.25, spline: bool = False, weight: float = 1.0):
+                 tolerance: float = 0.25, spline: bool = False, weight: float = 1.0,
+                 name: str | None = None):
         self.bodies, self.indices, self.weight = _check_common("Path", bodies, indices, weight)
+        self.name = _check_name("Path", bodies, name)
         owner = f"Path({bodies})"
         self.points = as_float_array(f"{owner}: points", points, ("P", 3))
         self.times = as_float_array(f"{owner}: times", times, ("P",))
@@ -402,8 +426,7 @@ class Path(AbstractTarget):
             raise TypeError(f"{owner}: spline must be True or False, got {spline!r}")
         self.spline = spline
 
-    @property
-    def label(self) -> str:
+    def _kind_label(self) -> str:
         kind = "spline" if self.spline else "polyline"
         if is_concrete(self.times):
             t = np.asarray(self.times)
@@ -457,6 +480,7 @@ class Capture(AbstractTarget):
         by: the deadline in s, in (0, t1].
         indices: the selected bodies of the group, None for all.
         weight: factor on the residuals.
+        name: what the target is (e.g. "mouth"), heading its label; None for none.
         softness: m, the temperature tau of the soft minimum over time (> 0).
         entry_penalty: for a mouth, the weight (>= 0, dimensionless) of the depth below the
             mouth at which a body went into the bin through its wall; 0 (default): no such
@@ -499,21 +523,23 @@ class Capture(AbstractTarget):
     by: float = eqx.field(static=True)
     indices: tuple[int, ...] | None = eqx.field(static=True)
     weight: float = eqx.field(static=True)
+    name: str | None = eqx.field(static=True)
     softness: float = eqx.field(static=True)
     entry_penalty: float = eqx.field(static=True)
 
     def __init__(self, bodies: str, region: AbstractRegion, by: float, *,
                  indices: Sequence[int] | None = None, weight: float = 1.0,
-                 softness: float = 0.01, entry_penalty: float = 0.0):
+                 softness: float = 0.01, entry_penalty: float = 0.0,
+                 name: str | None = None):
         self.bodies, self.indices, self.weight = _check_common("Capture", bodies, indices, weight)
+        self.name = _check_name("Capture", bodies, name)
         self.region = _check_region("Capture", bodies, region)
         self.by = _check_number(f"Capture({bodies})", "by", by)
         self.softness = _check_number(f"Capture({bodies})", "softness", softness, positive=True)
         self.entry_penalty = _check_number(f"Capture({bodies})", "entry_penalty",
                                            entry_penalty, minimum=0.0)
 
-    @property
-    def label(self) -> str:
+    def _kind_label(self) -> str:
         region = _region_name(self.region)
         return f"Capture({self._group_text()}, {region}, by={_time_text(self.by)})"
 
@@ -579,6 +605,7 @@ class Avoid(AbstractTarget):
         indices: the selected bodies of the group, None for all.
         margin: m, the clearance the residual asks for (>= 0).
         weight: factor on the residuals.
+        name: what the target is (e.g. "mouth"), heading its label; None for none.
 
     Residuals (F * B): ``weight * smooth_hinge(margin - signed_distance) / sqrt(F)`` at every
     saved frame (their squared sum is the mean over frames). Met: no frame inside the region
@@ -592,16 +619,17 @@ class Avoid(AbstractTarget):
     indices: tuple[int, ...] | None = eqx.field(static=True)
     margin: float = eqx.field(static=True)
     weight: float = eqx.field(static=True)
+    name: str | None = eqx.field(static=True)
 
     def __init__(self, bodies: str, region: AbstractRegion, *,
                  indices: Sequence[int] | None = None, margin: float = 0.0,
-                 weight: float = 1.0):
+                 weight: float = 1.0, name: str | None = None):
         self.bodies, self.indices, self.weight = _check_common("Avoid", bodies, indices, weight)
+        self.name = _check_name("Avoid", bodies, name)
         self.region = _check_region("Avoid", bodies, region)
         self.margin = _check_number(f"Avoid({bodies})", "margin", margin, minimum=0.0)
 
-    @property
-    def label(self) -> str:
+    def _kind_label(self) -> str:
         margin = f", margin={self.margin} m" if self.margin else ""
         return f"Avoid({self._group_text()}, {_region_name(self.region)}{margin})"
 

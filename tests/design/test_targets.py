@@ -467,3 +467,14 @@ def test_simulated_particles_fall_into_the_mouth():
     np.testing.assert_allclose(res(sharp, tr), np.abs(X_START[3:]) - 0.3 + W / 2, rtol=0.02)
     drift = tc - (1 - math.exp(-K * tc)) / K
     np.testing.assert_allclose(slope, [drift, -drift], rtol=0.05)
+
+
+def test_a_target_s_name_heads_its_label_and_is_checked():
+    mouth = Capture("leaves", MOUTH, by=2.0, name="mouth")
+    assert mouth.label == "mouth: Capture(leaves, Disk, by=2.0 s)"
+    assert Capture("leaves", MOUTH, by=2.0).label == "Capture(leaves, Disk, by=2.0 s)"
+    wall = ad.Avoid("leaves", ad.Box(lo=[0, 0, 0], hi=[1, 1, 1]), name="bin wall")
+    assert wall.label.startswith("bin wall: Avoid(leaves, Box")
+    for bad in ("", "  ", 3):
+        with pytest.raises(TypeError, match=r"Keyframe\(leaves\): name must be a non-empty str"):
+            ad.Keyframe("leaves", 1.0, MOUTH, name=bad)
