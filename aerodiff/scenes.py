@@ -497,8 +497,8 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     (``options["gradients"] = "shadow"``, :mod:`~aerodiff.design.shadow`): the exact
     sensitivities of leaves tumbling for 4 s grow by 5 to over 38 orders of magnitude (a
     chaotic flight; in float32 the Jacobian overflows) and are no guide to the solver, while
-    the fraction of leaves a design catches changes smoothly. Seed 0, 100 leaves: 35% -> 94%
-    captured, 91% of held-out leaves, in 35 s (other draws: ``docs/architecture.md``).
+    the fraction of leaves a design catches changes smoothly. Seed 0, 100 leaves: 35% -> 98%
+    captured, 98% of held-out leaves, in 40 s (other draws: ``docs/architecture.md``).
     Particle leaves (``body="particles"``) keep exact gradients.
 
     Arguments:

@@ -16,8 +16,8 @@ so a change of the flow at the places and times the body passed moves it by what
 particle with a relaxation time of 1 / rate would feel. That is a smoothed, biased but
 stable sensitivity: it grows like a particle's (by factors of 1-10), whatever the leaf does.
 A small rate (slow relaxation) remembers the flow along a long stretch of the path; the
-default 0.5 1/s (2 s) did best over four draws of the cyclone bin (1.0 and 0.25 won at
-some draws and lost badly at others; ``docs/architecture.md``).
+default 1 1/s (1 s, a quarter of the cyclone bin's horizon) did best over four draws of
+the cyclone bin (``docs/architecture.md``).
 
 Targets see centroids only, so a shadow trajectory gives every target its exact value with
 the shadow's slope. :func:`~aerodiff.design.solve.solve` uses it with
@@ -36,8 +36,8 @@ from jaxtyping import Array, Float
 from ..flow.field import Flow
 from ..sim import Trajectory
 
-DEFAULT_SHADOW_RATE = 0.5
-"""1/s: the shadow particles' default drag rate (relaxation time 2 s)."""
+DEFAULT_SHADOW_RATE = 1.0
+"""1/s: the shadow particles' default drag rate (relaxation time 1 s)."""
 
 
 def check_shadow_rate(rate, where: str = "shadow_rate") -> float:

@@ -99,8 +99,8 @@ _SOLVERS = {
 # With shadow gradients the loss is noisy at small scales (a small change of the flow flips a
 # few chaotic flights), so the named trust-region solvers accept a step that raises the loss
 # by up to its predicted decrease and halve the region on a rejection (optimistix: cut 0.01,
-# factor 0.25). Over four draws of the cyclone bin's leaves: 87.5% held out on average
-# against 84.25%, three draws past 90% caught against two. solve() keeps the best design.
+# factor 0.25). Over four draws of the cyclone bin's leaves at the default shadow rate: 95%
+# caught and 93% held out on average, against 71% and 70%. solve() keeps the best design.
 NOISY_TRUST_REGION = {"low_cutoff": -1.0, "low_constant": 0.5}
 
 
@@ -193,7 +193,7 @@ def solve(
             trust-region solvers (``"levenberg_marquardt"``, ``"dogleg"``) accept steps
             that raise it by up to their predicted decrease (:data:`NOISY_TRUST_REGION`).
             Shadow particles see the flow and gravity, so only those may be free.
-        shadow_rate: the shadow particles' drag rate in 1/s (> 0), default 0.5.
+        shadow_rate: the shadow particles' drag rate in 1/s (> 0), default 1.
         ensemble: optional list of alternative ``bodies`` dicts (same groups and sizes as
             ``scene.bodies``); the design is optimised over all of them at once.
         holdout: an optional ``bodies`` dict not optimised on; the result reports how the
