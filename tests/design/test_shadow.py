@@ -124,7 +124,7 @@ def test_solve_rejects_bad_gradients_before_tracing():
 
 def test_shadow_solve_catches_more_six_triangle_leaves():
     """The cyclone bin with 30 six-triangle leaves: the shadow-gradient solve the problem sets
-    up catches clearly more of them than the rough design (13 -> 22 here; with 12 leaves a
+    up catches clearly more of them than the rough design (13 -> 25 here; with 12 leaves a
     few flips of chaotic flights hide the trend)."""
     p = scenes.problem("cyclone_bin", small=True, n=30, body="leaves", max_steps=12)
     assert p.options["gradients"] == "shadow"
