@@ -470,6 +470,12 @@ def _was_inside(disk: Disk, starts) -> Bool[Array, "S B"]:
     return jnp.cumsum(inside, axis=0) > 0
 
 
+def _capturing(disk: Disk, a, b, valid, was_inside) -> Bool[Array, "S B"]:
+    """Per segment a -> b, whether it captures the body: valid, through the disk from its
+    front, and the body not in the bin before."""
+    return _crossed_disk(disk, a, b, front_to_back=True) & ~was_inside & valid[:, None]
+
+
 class Capture(AbstractTarget):
     """The selected bodies are caught by a bin by time ``by``.
 
@@ -568,22 +574,22 @@ class Capture(AbstractTarget):
         gap = _norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)  # (S, B)
         tau = self.softness
         # Segments after the deadline drop out; a finite stand-in keeps the gradient clean.
-        keep = valid[:, None]
-        if self.entry_penalty:
-            # Nor do those after the body was in the bin through its wall (the first always
-            # counts: a body that starts in the bin is scored by it).
-            was_inside = _was_inside(disk, a)
-            keep = (keep & ~was_inside).at[0].set(valid[0])
-        z = jnp.where(keep, -gap / tau, -1e30)
-        soft_min = -tau * jax.nn.logsumexp(z, axis=0)
         if not self.entry_penalty:
-            return self.weight * goal_hinge(soft_min)
-        crossed = _crossed_disk(disk, a, b, front_to_back=True) & valid[:, None]
-        entry = (valid[:, None] & (hb < 0) & (disk.radial_distance(b) < disk.radius)
-                 & ~was_inside & ~crossed)
-        before_capture = jnp.cumsum(crossed & ~was_inside, axis=0) == 0
-        first_entry = entry & before_capture & (jnp.cumsum(entry, axis=0) == 1)
-        depth = jnp.sum(jnp.where(first_entry, -hb, 0.0), axis=0)
+            z = jnp.where(valid[:, None], -gap / tau, -1e30)
+            return self.weight * goal_hinge(-tau * jax.nn.logsumexp(z, axis=0))
+        # Nor do the segments after the body was in the bin (the first always counts: a body
+        # that starts in the bin is scored by it).
+        was_inside = _was_inside(disk, a)
+        outside = valid[:, None] & ~was_inside
+        keep = outside.at[0].set(valid[0])
+        soft_min = -tau * jax.nn.logsumexp(jnp.where(keep, -gap / tau, -1e30), axis=0)
+        # The way in through the wall: a segment from outside the bin to inside it that does
+        # not capture, before any capture. Frames join up, so every later segment starts
+        # inside: there is at most one.
+        capturing = _capturing(disk, a, b, valid, was_inside)
+        entry = (outside & (hb < 0) & (disk.radial_distance(b) < disk.radius) & ~capturing
+                 & (jnp.cumsum(capturing, axis=0) == 0))
+        depth = jnp.sum(jnp.where(entry, -hb, 0.0), axis=0)
         return self.weight * goal_hinge(soft_min + self.entry_penalty * depth)
 
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
@@ -591,8 +597,8 @@ class Capture(AbstractTarget):
         if not isinstance(self.region, Disk):
             return self.region.contains(_at_times(traj.times, c, self.by))
         a, b, valid = _segments_to(traj.times, c, self.by)
-        crossed = _crossed_disk(self.region, a, b, front_to_back=True)
-        return jnp.any(crossed & ~_was_inside(self.region, a) & valid[:, None], axis=0)
+        was_inside = _was_inside(self.region, a)
+        return jnp.any(_capturing(self.region, a, b, valid, was_inside), axis=0)
 
 
 class Avoid(AbstractTarget):
