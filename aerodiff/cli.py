@@ -49,8 +49,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"{', '.join(scenes.names())} (see aerodiff demo --list)"
             )
         if args.command == "demo" and args.body and not _takes_body(args.name):
+            with_body = ", ".join(n for n in scenes.names() if _takes_body(n))
             demo_parser.error(f"--body: the scene {args.name!r} has one kind of body; "
-                              "--body is for cyclone_bin, slide and path")
+                              f"--body is for {with_body}")
     except SystemExit as e:  # argparse's errors and --help: give the status back to the caller
         return e.code if isinstance(e.code, int) else int(e.code is not None)
     if args.command == "solve":
@@ -264,6 +265,12 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     return 0
 
 
+def _goal_indices(problem) -> list[int]:
+    """The targets that say whether a design succeeds: a built-in problem's goals, else all."""
+    goals = getattr(problem, "goals", None)
+    return list(range(len(problem.targets))) if goals is None else list(goals)
+
+
 def _target_rows(problem, result) -> dict:
     """The report's targets (before, after, held out), which of them are the goals, and the
     success: the mean fraction of bodies meeting the goals (every target without
@@ -271,7 +278,7 @@ def _target_rows(problem, result) -> dict:
     goals = getattr(problem, "goals", None)
     return {"targets": {"before": result.initial_report, "after": result.report,
                         "holdout": result.holdout_report},
-            "goals": list(range(len(problem.targets))) if goals is None else list(goals),
+            "goals": _goal_indices(problem),
             "success": {"before": scenes.success(result.initial_report, goals),
                         "after": scenes.success(result.report, goals),
                         "holdout": (scenes.success(result.holdout_report, goals)
@@ -454,7 +461,7 @@ def _write_before_after(path: Path, problem, result, name: str) -> None:
                         for t in trajs for k in scene.bodies])
     c = c[np.all(np.isfinite(c), axis=-1)]
     goals = getattr(problem, "goals", None)
-    shown = list(range(len(problem.targets))) if goals is None else list(goals)
+    shown = _goal_indices(problem)
     marks = _target_points([problem.targets[i] for i in shown])
     if marks.size:
         c = np.concatenate([c, marks])

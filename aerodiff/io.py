@@ -63,8 +63,10 @@ built in Python (leaf groups need their recipe), checked to read back to it::
 
     spec = io.to_spec(scene, targets, {"names": ["flow.wind.velocity"]}, {"t1": 4.0,
                       "dt": 1 / 240}, recipes={"leaves": {"kind": "leaves", "n": 100, ...}})
-    io.save(io.from_spec(spec), "scene.toml") Bad input raises :class:`SceneFileError`
-(a ValueError) naming the file, the table and the key.
+    io.save(io.from_spec(spec), "scene.toml")
+
+Bad input raises :class:`SceneFileError` (a ValueError) naming the file, the table and the
+key.
 """
 
 from __future__ import annotations

@@ -256,6 +256,10 @@ def problem(name: str, **size) -> Problem:
     return _call_sized("problem", name, fn, size)
 
 
+LEAF_SPRINGS = {"stiffness": 30.0, "damping": 0.01}
+"""The built-in scenes' leaf springs: stiffness N/m, damping N s/m (for :meth:`Leaves.random`)."""
+
+
 @register
 def leaves(n: int | None = None, seed: int = 0, small: bool = False) -> tuple[Scene, Settings]:
     """Leaves blown along the ground, then lifted to fly and twirl in the air (paper, figs 5-6).
@@ -290,7 +294,7 @@ def leaves(n: int | None = None, seed: int = 0, small: bool = False) -> tuple[Sc
     # The centroid region starts 5 mm up: a flat leaf's rim then lies just above the ground
     # (the dome puts the centroid at most ~2 mm above the rim) and settles onto it at once.
     body = Leaves.random(n=n, key=jax.random.key(seed), region=patch, flat=True,
-                         stiffness=30.0, damping=0.01)
+                         **LEAF_SPRINGS)
     flow = Flow(
         wind=Uniform(velocity=[4.0, 0.0, 0.0]),
         roller=LineVortex(centre=[[0.0, 0.0, 0.5]], axis=[0.0, 1.0, 0.0], strength=[25.0],
@@ -320,31 +324,26 @@ def _bodies(body: str, n: int, seed: int, region: AbstractRegion, *, flat: bool)
     """
     key = jax.random.key(seed)
     if _check_body(body) == "leaves":
-        return Leaves.random(n=n, key=key, region=region, flat=flat, stiffness=30.0,
-                             damping=0.01)
+        return Leaves.random(n=n, key=key, region=region, flat=flat, **LEAF_SPRINGS)
     k_pos, k_mass, k_fall = jax.random.split(key, 3)
     mass = jax.random.uniform(k_mass, (n,), minval=1e-3, maxval=1.5e-3)
     fall = jax.random.uniform(k_fall, (n,), minval=1.4, maxval=2.6)
     return Particles(region.sample(k_pos, n), mass=mass, drag=mass * 9.81 / fall)
 
 
-def _recipe(body: str, n: int, seed: int, region: AbstractRegion, *,
-            flat: bool) -> dict[str, Any] | None:
-    """The scene-file table of what :func:`_bodies` draws, for leaves (None for particles,
-    which a scene file stores explicitly)."""
-    if _check_body(body) != "leaves":
-        return None
-    return {"kind": "leaves", "n": n, "seed": seed, "region": region, "flat": flat,
-            "stiffness": 30.0, "damping": 0.01}
-
-
 def _recipes(body: str, n: int, seed: int, region: AbstractRegion, *,
              flat: bool) -> dict[str, dict[str, Any]]:
-    """The recipes of a problem's group "leaves" (seed) and its held-out group (seed + 1)."""
+    """The scene-file tables of what :func:`_bodies` draws for a problem's group "leaves"
+    (seed) and its held-out group (seed + 1); none for particles, which a scene file
+    stores explicitly."""
     if _check_body(body) != "leaves":
         return {}
-    return {"leaves": _recipe(body, n, seed, region, flat=flat),
-            "holdout.leaves": _recipe(body, n, seed + 1, region, flat=flat)}
+
+    def recipe(s):
+        return {"kind": "leaves", "n": n, "seed": s, "region": region, "flat": flat,
+                **LEAF_SPRINGS}
+
+    return {"leaves": recipe(seed), "holdout.leaves": recipe(seed + 1)}
 
 
 def _settings(designs: list[Scene], t1: float, dt: float, save_every: int) -> Settings:
