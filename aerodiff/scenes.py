@@ -441,8 +441,8 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
 
 LEAF_ENTRY_PENALTY = 2.0
 """The cyclone bin's :class:`Capture` ``entry_penalty`` for six-triangle leaves (solved with
-shadow gradients): in one solve 98% caught with it, 55% without; particles (exact gradients)
-do better without it (91-96% against 45%)."""
+shadow gradients), see :class:`Capture`; particles (exact gradients) do better without it
+(96% caught against 45%)."""
 
 # Bounds of the cyclone bin's free parameters (see cyclone_bin_problem); the strongest flow
 # they allow sets the problem's substeps.

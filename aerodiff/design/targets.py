@@ -515,10 +515,12 @@ class Capture(AbstractTarget):
     before any capture went in through the wall and is not captured (``met``). With
     ``entry_penalty`` > 0 its residual says so: only its segments up to its way in count,
     and it pays ``entry_penalty`` times the depth below the plane at which it went in (else
-    its nearest segment, just outside the rim, makes it look nearly captured). That helped
-    the shadow-gradient solve of tumbling leaves (cyclone bin: 55% -> 98% caught with 2.0) and
-    hurt the exact-gradient solve of particles (91% -> 45%), which the bin's wall targets
-    serve better; see ``docs/architecture.md``.
+    its nearest segment, just outside the rim, makes it look nearly captured). On the
+    cyclone bin a shadow-gradient solve of tumbling leaves without it lowered the loss from
+    62 to 6 while the leaves caught fell from 64 to 55 (a prototype solve from the particle
+    design); with 2.0 the built-in leaf problem reaches 98%. It hurt the exact-gradient
+    solve of particles (96% -> 45%), which the bin's wall targets serve better; see
+    ``docs/architecture.md``.
 
     Volume: captured when inside at ``by``; residual
     ``weight * goal_hinge(region.signed_distance(centroid(by)))``.
