@@ -192,7 +192,17 @@ def check(runner: Runner, size) -> dict:
     return out
 
 
-def bench(runner: Runner, configs, checkpoints, repeats) -> list[dict]:
+def bench(runner: Runner, configs, checkpoints, repeats, rounds: int = 1) -> list[dict]:
+    """Every row of every size, ``rounds`` times over (each row a fresh process each round)."""
+    rows = []
+    for rnd in range(rounds):
+        for r in bench_round(runner, configs, checkpoints, repeats):
+            r["round"] = rnd
+            rows.append(r)
+    return rows
+
+
+def bench_round(runner: Runner, configs, checkpoints, repeats) -> list[dict]:
     rows = []
     for n, m, t in configs:
         # forward rows first, then value+grad rows, peers interleaved with aerodiff
@@ -223,37 +233,61 @@ def bench(runner: Runner, configs, checkpoints, repeats) -> list[dict]:
     return rows
 
 
+def round_ratios(sel: dict, checkpoints) -> tuple[dict, dict]:
+    """Ratios to the peers and agreement, from one round's rows keyed (row key, mode)."""
+    ratios, agreement = {}, {}
+    jax_fwd, jax_vg = sel.get(("jax", "fwd")), sel.get(("jax_ckpt", "vg"))
+    for ck in checkpoints:
+        for mode, ref in (("fwd", jax_fwd), ("vg", jax_vg)):
+            ours = sel.get((f"aerodiff[{ck}]", mode))
+            if ours is None:
+                continue
+            name = f"{ck} {mode}"
+            if ref is not None:
+                ratios[f"aerodiff/jax_ref {name}"] = ours["median_s"] / ref["median_s"]
+                agreement[f"loss_rel_vs_jax {name}"] = (
+                    abs(ours["loss"] - ref["loss"]) / abs(ref["loss"]))
+                if mode == "vg":
+                    agreement[f"grad_relinf_vs_jax {name}"] = C.rel_inf(ours["grad"], ref["grad"])
+            warp = sel.get(("warp", mode))
+            if warp is not None:
+                ratios[f"warp/aerodiff {name}"] = warp["median_s"] / ours["median_s"]
+    return ratios, agreement
+
+
 def summarise(rows, configs, checkpoints) -> list[dict]:
-    """Per size: the medians, the ratios to the peers and the agreement at that size."""
+    """Per size: the medians, the ratios to the peers and the agreement at that size.
+
+    With several rounds a ratio is the median of the rounds' ratios (each round's rows ran
+    close together in time, so a ratio within a round is what the noisy machine measures
+    best); ``ratio_range`` gives the rounds' lowest and highest, ``median_ms`` the median of
+    the rounds' medians.
+    """
     out = []
     for n, m, t in configs:
-        sel = {(row_key(r), r["mode"]): r for r in rows
-               if (r["N"], r["M"], r["T"]) == (n, m, t) and "error" not in r}
-        ms = {f"{k[0]} {k[1]}": 1e3 * r["median_s"] for k, r in sel.items()}
-        comp = {f"{k[0]} {k[1]}": r["compile_s"] for k, r in sel.items()}
-        s = dict(N=n, M=m, T=t, median_ms=ms, compile_s=comp,
-                 background_cores_max=max([r["background_cores"] for r in sel.values()],
-                                          default=None),
-                 loadavg_before_max=max([r["loadavg_before"][0] for r in sel.values()
+        mine = [r for r in rows if (r["N"], r["M"], r["T"]) == (n, m, t) and "error" not in r]
+        rounds = sorted({r.get("round", 0) for r in mine})
+        by_round = [{(row_key(r), r["mode"]): r for r in mine if r.get("round", 0) == rnd}
+                    for rnd in rounds]
+        keys = sorted({k for sel in by_round for k in sel}, key=str)
+        ms = {f"{k[0]} {k[1]}": 1e3 * float(np.median([sel[k]["median_s"] for sel in by_round
+                                                        if k in sel])) for k in keys}
+        comp = {f"{k[0]} {k[1]}": float(np.median([sel[k]["compile_s"] for sel in by_round
+                                                   if k in sel])) for k in keys}
+        per_round = [round_ratios(sel, checkpoints) for sel in by_round]
+        names = sorted({name for ratios, _ in per_round for name in ratios})
+        ratios = {name: float(np.median([r[name] for r, _ in per_round if name in r]))
+                  for name in names}
+        s = dict(N=n, M=m, T=t, rounds=len(rounds), median_ms=ms, compile_s=comp,
+                 background_cores_max=max([r["background_cores"] for r in mine], default=None),
+                 loadavg_before_max=max([r["loadavg_before"][0] for r in mine
                                          if r.get("loadavg_before")], default=None),
-                 ratios={}, agreement={})
-        jax_fwd, jax_vg = sel.get(("jax", "fwd")), sel.get(("jax_ckpt", "vg"))
-        for ck in checkpoints:
-            for mode, ref in (("fwd", jax_fwd), ("vg", jax_vg)):
-                ours = sel.get((f"aerodiff[{ck}]", mode))
-                if ours is None:
-                    continue
-                name = f"{ck} {mode}"
-                if ref is not None:
-                    s["ratios"][f"aerodiff/jax_ref {name}"] = ours["median_s"] / ref["median_s"]
-                    s["agreement"][f"loss_rel_vs_jax {name}"] = (
-                        abs(ours["loss"] - ref["loss"]) / abs(ref["loss"]))
-                    if mode == "vg":
-                        s["agreement"][f"grad_relinf_vs_jax {name}"] = C.rel_inf(
-                            ours["grad"], ref["grad"])
-                warp = sel.get(("warp", mode))
-                if warp is not None:
-                    s["ratios"][f"warp/aerodiff {name}"] = warp["median_s"] / ours["median_s"]
+                 ratios=ratios,
+                 ratio_range={name: [min(r[name] for r, _ in per_round if name in r),
+                                     max(r[name] for r, _ in per_round if name in r)]
+                              for name in names},
+                 agreement={name: max(a[name] for _, a in per_round if name in a)
+                            for name in sorted({n for _, a in per_round for n in a})})
         bars = {}
         for name, v in s["ratios"].items():
             mode = name.split()[-1]
@@ -277,6 +311,9 @@ def main():
                     "(the pairs as one SpiralVortex group) and /theta (differentiate the "
                     "peers' parameters only)")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="run every row this many times over, interleaved; ratios are the "
+                    "median of the rounds' ratios")
     ap.add_argument("--check-size", default=",".join(map(str, CHECK_SIZE)), help="N,M,T")
     ap.add_argument("--no-check", action="store_true", help="skip the small-size agreement check")
     ap.add_argument("--check-only", action="store_true", help="only the agreement check")
@@ -313,10 +350,13 @@ def main():
     started = time.strftime("%Y-%m-%d %H:%M:%S")
     res = dict(benchmark="bench_peers", started=started, machine=C.machine(),
                peers=runner.peers, peers_python=runner.peers_python, repeats=repeats,
+               rounds=a.rounds,
                note="timings on a shared machine: see background_cores / loadavg_before per row")
     if not a.no_check:
         res["check"] = check(runner, check_size)
-    rows = [] if a.check_only else bench(runner, configs, checkpoints, repeats)
+    if a.rounds < 1:
+        ap.error(f"--rounds must be at least 1, got {a.rounds}")
+    rows = [] if a.check_only else bench(runner, configs, checkpoints, repeats, a.rounds)
     res["summary"] = [] if a.check_only else summarise(rows, configs, checkpoints)
     res["rows"] = rows
     res["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
