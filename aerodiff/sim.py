@@ -136,12 +136,11 @@ def _state_finite(state) -> Array:
 def _as_one_vector(tree):
     """(flat, rebuild): the float arrays of ``tree`` as one vector, and ``rebuild(flat)``.
 
-    The scan's step reads the flow (and the ground, and gravity) from one vector each,
-    sliced inside the step, rather than from dozens of small arrays captured by it: in
-    reverse mode every captured array gets its own cotangent accumulator in the backward
-    loop, which XLA:CPU's thunk scheduler overlaps poorly on two threads (value+gradient
-    1.16x slower on the peers' benchmark; with one vector, one accumulator and the slices
-    fuse away).
+    The scan's step reads the flow, ground and gravity from one vector, sliced inside the
+    step, rather than from dozens of small arrays captured by it: in reverse mode every
+    captured array gets its own cotangent accumulator in the backward loop, which
+    XLA:CPU's thunk scheduler overlaps poorly on two threads (value+gradient 1.16x slower on
+    the peers' benchmark; with one vector, one accumulator and the slices fuse away).
     ``jax.flatten_util.ravel_pytree`` keeps the same books, but with its unravel (a split)
     the peers' value+gradient took 300-402 ms against 277-305 ms with these static slices
     (four fresh processes each, interleaved), so they stay.
@@ -169,13 +168,10 @@ def _as_one_vector(tree):
 @eqx.filter_jit
 def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint: str):
     _TRACES["count"] += 1
-    # One vector each, not one for all three: a part that is not differentiated (gravity,
-    # the ground, usually) then gets no cotangent accumulator in the backward loop and its
-    # per-step reductions are not computed (peers' value+gradient 4% faster, median of 20).
-    vectors = [_as_one_vector(part) for part in (scene.flow, scene.ground, scene.gravity)]
+    flat_params, rebuild = _as_one_vector((scene.flow, scene.ground, scene.gravity))
 
     def step(carry):
-        flow, ground, gravity = (rebuild(flat) for flat, rebuild in vectors)
+        flow, ground, gravity = rebuild(flat_params)
         # The carry holds each coordinate as its own array: stacked (3, *S) carries make
         # XLA:CPU emit one concatenate loop that recomputes the shared flow terms for every
         # component (measured 7x slower); the bodies' stacks below are sliced away again.
