@@ -332,6 +332,8 @@ def main():
             C.emit(worker(kind, w[0], *map(int, w[1:5])))
         return
 
+    if a.rounds < 1:
+        ap.error(f"--rounds must be at least 1, got {a.rounds}")
     if a.no_peers:
         a.peers = None
     elif a.peers is None:
@@ -354,8 +356,6 @@ def main():
                note="timings on a shared machine: see background_cores / loadavg_before per row")
     if not a.no_check:
         res["check"] = check(runner, check_size)
-    if a.rounds < 1:
-        ap.error(f"--rounds must be at least 1, got {a.rounds}")
     rows = [] if a.check_only else bench(runner, configs, checkpoints, repeats, a.rounds)
     res["summary"] = [] if a.check_only else summarise(rows, configs, checkpoints)
     res["rows"] = rows
