@@ -8,6 +8,7 @@ checked, the values cannot be.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import jax
@@ -69,6 +70,15 @@ def check_positive(name: str, arr, *, allow_zero: bool = False) -> None:
     if np.any(bad):
         what = "non-negative" if allow_zero else "positive"
         raise ValueError(f"{name} must be {what}, got {a!r}")
+
+
+def positive_number(name: str, value, unit: str) -> float:
+    """``value`` as a float, or a ValueError naming ``name`` unless it is a finite number > 0
+    (not a bool); ``unit`` completes the message, e.g. "of seconds" or "(1/s)"."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating) \
+            or not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive number {unit}, got {value!r}")
+    return float(value)
 
 
 def check_nonzero_vectors(name: str, arr) -> None:

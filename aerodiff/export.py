@@ -41,6 +41,7 @@ from typing import Literal
 import numpy as np
 from jaxtyping import Float
 
+from ._checks import positive_number
 from .sim import Trajectory
 
 FORMATS = ("npz", "csv", "gltf")
@@ -179,8 +180,7 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
         raise ValueError(f"formats must be some of {FORMATS}, got {formats}")
     if up not in ("y", "z"):
         raise ValueError(f"up must be 'y' (glTF, Houdini, Maya) or 'z' (aerodiff), got {up!r}")
-    if not (particle_size > 0 and math.isfinite(particle_size)):
-        raise ValueError(f"particle_size must be a positive number of m, got {particle_size}")
+    positive_number("particle_size", particle_size, "of m")
     gltf = _import_pygltflib() if "gltf" in formats else None  # fail before writing anything
     times, frames = resample(traj, fps, groups)
     fps = float(fps)
@@ -214,10 +214,7 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
 # --- resampling ------------------------------------------------------------------------------
 
 def _check_fps(fps) -> float:
-    if isinstance(fps, bool) or not isinstance(fps, int | float | np.integer | np.floating) \
-            or not (math.isfinite(fps) and fps > 0):
-        raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
-    return float(fps)
+    return positive_number("fps", fps, "of frames per second")
 
 
 def _check_groups(traj: Trajectory, groups) -> list[str]:

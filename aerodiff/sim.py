@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from ._checks import is_concrete
+from ._checks import is_concrete, positive_number
 from .body.base import StabilityRates
 from .scene import Scene
 
@@ -279,10 +279,7 @@ def simulate(
     if not isinstance(scene, Scene):
         raise TypeError(f"simulate: scene must be an aerodiff.Scene, got {type(scene).__name__}")
     for name, value in (("t1", t1), ("dt", dt)):
-        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-            raise ValueError(
-                f"simulate: {name} must be a positive number of seconds, got {value!r}"
-            )
+        positive_number(f"simulate: {name}", value, "of seconds")
     for name, value in (("save_every", save_every), ("substeps", substeps)):
         if not isinstance(value, int) or value < 1:
             raise ValueError(f"simulate: {name} must be a positive integer, got {value!r}")

@@ -26,13 +26,12 @@ the shadow's slope. :func:`~aerodiff.design.solve.solve` uses it with
 
 from __future__ import annotations
 
-import math
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._checks import positive_number
 from ..flow.field import Flow
 from ..sim import Trajectory
 
@@ -42,10 +41,7 @@ DEFAULT_SHADOW_RATE = 1.0
 
 def check_shadow_rate(rate, where: str = "shadow_rate") -> float:
     """``rate`` as a float, or a ValueError naming ``where`` unless finite and > 0."""
-    if isinstance(rate, bool) or not isinstance(rate, int | float) \
-            or not math.isfinite(rate) or rate <= 0:
-        raise ValueError(f"{where} must be a positive number (1/s), got {rate!r}")
-    return float(rate)
+    return positive_number(where, rate, "(1/s)")
 
 
 def shadow_trajectory(traj: Trajectory, flow: Flow, gravity: Float[Array, "3"],
