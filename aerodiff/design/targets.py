@@ -161,15 +161,8 @@ def _time_text(t: float) -> str:
     return f"{float(f'{float(t):.6g}')} s"  # 6 digits: float32 times print as typed
 
 
-def _check_name(kind: str, bodies: str, name) -> str | None:
-    if name is None:
-        return None
-    if not isinstance(name, str) or not name.strip():
-        raise TypeError(f"{kind}({bodies}): name must be a non-empty str or None, got {name!r}")
-    return name
-
-
-def _check_common(kind: str, bodies, indices, weight):
+def _check_common(kind: str, bodies, indices, weight, name):
+    """The arguments every target takes: (bodies, indices, weight, name), checked."""
     if not isinstance(bodies, str) or not bodies:
         raise TypeError(f"{kind}: bodies must be the name of a body group (a str), got {bodies!r}")
     if indices is not None:
@@ -194,7 +187,9 @@ def _check_common(kind: str, bodies, indices, weight):
             raise ValueError(f"{kind}({bodies}): indices contain duplicates: {list(idx)}")
         indices = idx
     weight = _check_number(f"{kind}({bodies})", "weight", weight, minimum=0.0)
-    return bodies, indices, weight
+    if name is not None and (not isinstance(name, str) or not name.strip()):
+        raise TypeError(f"{kind}({bodies}): name must be a non-empty str or None, got {name!r}")
+    return bodies, indices, weight, name
 
 
 def _check_number(owner: str, name: str, value, *, minimum: float | None = None,
@@ -333,8 +328,8 @@ class Keyframe(AbstractTarget):
     def __init__(self, bodies: str, time: float, region: AbstractRegion, *,
                  indices: Sequence[int] | None = None, weight: float = 1.0,
                  name: str | None = None):
-        self.bodies, self.indices, self.weight = _check_common("Keyframe", bodies, indices, weight)
-        self.name = _check_name("Keyframe", bodies, name)
+        self.bodies, self.indices, self.weight, self.name = _check_common(
+            "Keyframe", bodies, indices, weight, name)
         self.time = _check_number(f"Keyframe({bodies})", "time", time)
         self.region = _check_region("Keyframe", bodies, region)
 
@@ -401,8 +396,8 @@ class Path(AbstractTarget):
     def __init__(self, bodies: str, points, times, *, indices: Sequence[int] | None = None,
                  tolerance: float = 0.25, spline: bool = False, weight: float = 1.0,
                  name: str | None = None):
-        self.bodies, self.indices, self.weight = _check_common("Path", bodies, indices, weight)
-        self.name = _check_name("Path", bodies, name)
+        self.bodies, self.indices, self.weight, self.name = _check_common(
+            "Path", bodies, indices, weight, name)
         owner = f"Path({bodies})"
         self.points = as_float_array(f"{owner}: points", points, ("P", 3))
         self.times = as_float_array(f"{owner}: times", times, ("P",))
@@ -539,8 +534,8 @@ class Capture(AbstractTarget):
                  indices: Sequence[int] | None = None, weight: float = 1.0,
                  softness: float = 0.01, entry_penalty: float = 0.0,
                  name: str | None = None):
-        self.bodies, self.indices, self.weight = _check_common("Capture", bodies, indices, weight)
-        self.name = _check_name("Capture", bodies, name)
+        self.bodies, self.indices, self.weight, self.name = _check_common(
+            "Capture", bodies, indices, weight, name)
         self.region = _check_region("Capture", bodies, region)
         self.by = _check_number(f"Capture({bodies})", "by", by)
         self.softness = _check_number(f"Capture({bodies})", "softness", softness, positive=True)
@@ -576,15 +571,16 @@ class Capture(AbstractTarget):
         gap = _norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)  # (S, B)
         tau = self.softness
         # Segments after the deadline drop out; a finite stand-in keeps the gradient clean.
-        if not self.entry_penalty:
-            z = jnp.where(valid[:, None], -gap / tau, -1e30)
-            return self.weight * goal_hinge(-tau * jax.nn.logsumexp(z, axis=0))
-        # Nor do the segments after the body was in the bin (the first always counts: a body
-        # that starts in the bin is scored by it).
-        was_inside = _was_inside(disk, a)
-        outside = valid[:, None] & ~was_inside
-        keep = outside.at[0].set(valid[0])
+        keep = valid[:, None]
+        if self.entry_penalty:
+            # Nor do the segments after the body was in the bin (the first always counts: a
+            # body that starts in the bin is scored by it).
+            was_inside = _was_inside(disk, a)
+            outside = keep & ~was_inside
+            keep = outside.at[0].set(valid[0])
         soft_min = -tau * jax.nn.logsumexp(jnp.where(keep, -gap / tau, -1e30), axis=0)
+        if not self.entry_penalty:
+            return self.weight * goal_hinge(soft_min)
         # The way in through the wall: a segment from outside the bin to inside it that does
         # not capture, before any capture. Frames join up, so every later segment starts
         # inside: there is at most one.
@@ -632,8 +628,8 @@ class Avoid(AbstractTarget):
     def __init__(self, bodies: str, region: AbstractRegion, *,
                  indices: Sequence[int] | None = None, margin: float = 0.0,
                  weight: float = 1.0, name: str | None = None):
-        self.bodies, self.indices, self.weight = _check_common("Avoid", bodies, indices, weight)
-        self.name = _check_name("Avoid", bodies, name)
+        self.bodies, self.indices, self.weight, self.name = _check_common(
+            "Avoid", bodies, indices, weight, name)
         self.region = _check_region("Avoid", bodies, region)
         self.margin = _check_number(f"Avoid({bodies})", "margin", margin, minimum=0.0)
 
