@@ -275,19 +275,20 @@ def summarise(rows, configs, checkpoints) -> list[dict]:
         comp = {f"{k[0]} {k[1]}": float(np.median([sel[k]["compile_s"] for sel in by_round
                                                    if k in sel])) for k in keys}
         per_round = [round_ratios(sel, checkpoints) for sel in by_round]
-        names = sorted({name for ratios, _ in per_round for name in ratios})
-        ratios = {name: float(np.median([r[name] for r, _ in per_round if name in r]))
-                  for name in names}
+        values: dict[str, list[float]] = {}  # each ratio over the rounds that have it
+        agreement: dict[str, float] = {}  # the worst round's
+        for ratios, agree in per_round:
+            for name, v in ratios.items():
+                values.setdefault(name, []).append(v)
+            for name, v in agree.items():
+                agreement[name] = max(v, agreement.get(name, v))
         s = dict(N=n, M=m, T=t, rounds=len(rounds), median_ms=ms, compile_s=comp,
                  background_cores_max=max([r["background_cores"] for r in mine], default=None),
                  loadavg_before_max=max([r["loadavg_before"][0] for r in mine
                                          if r.get("loadavg_before")], default=None),
-                 ratios=ratios,
-                 ratio_range={name: [min(r[name] for r, _ in per_round if name in r),
-                                     max(r[name] for r, _ in per_round if name in r)]
-                              for name in names},
-                 agreement={name: max(a[name] for _, a in per_round if name in a)
-                            for name in sorted({n for _, a in per_round for n in a})})
+                 ratios={name: float(np.median(v)) for name, v in sorted(values.items())},
+                 ratio_range={name: [min(v), max(v)] for name, v in sorted(values.items())},
+                 agreement=dict(sorted(agreement.items())))
         bars = {}
         for name, v in s["ratios"].items():
             mode = name.split()[-1]

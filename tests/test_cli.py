@@ -468,7 +468,8 @@ def test_demo_solves_a_design_problem(tmp_path, capsys):
 
 
 def test_demo_body_option_picks_particle_leaves(tmp_path):
-    """`--body particles` on the cyclone bin: 30 particle leaves at test size (12 leaves)."""
+    """`--body particles` on the cyclone bin: its test size has 30 particle leaves (12
+    six-triangle leaves without the option)."""
     out = tmp_path / "cyclone_bin"
     argv = ["demo", "cyclone_bin", "--small", "--forward", "--no-animation", "--out", str(out)]
     assert cli.main([*argv, "--body", "particles"]) == 0
