@@ -261,6 +261,12 @@ class AbstractTarget(eqx.Module):
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
         """Per selected body: whether it meets the target."""
 
+    def met_with_margin(self, traj: Trajectory) -> Bool[Array, " B"]:
+        """Per selected body: whether it meets the target with the margin the residual asks
+        for (a target without a margin: :meth:`met`). :func:`~aerodiff.solve` ranks designs
+        by it: the statistic it optimises."""
+        return self.met(traj)
+
     def validate(self, scene, t1: float) -> None:
         """Check the target against ``scene`` and the simulated span (0, t1] s before tracing.
 
@@ -486,6 +492,12 @@ class Capture(AbstractTarget):
         entry_penalty: for a mouth, the weight (>= 0, dimensionless) of the depth below the
             mouth at which a body went into the bin through its wall; 0 (default): no such
             term.
+        margin: m (>= 0, less than a mouth's radius): how far inside the goal the residual
+            asks bodies to be: for a mouth, the residual (and :meth:`met_with_margin`, by
+            which solve() ranks designs) sees a disk of radius ``radius - margin``; for a
+            volume, bodies ``margin`` inside it. ``met`` stays the exact criterion, so a
+            design solved with a margin still catches a body whose flight a small change
+            (another draw, another CPU's rounding) moves a little; 0 (default): none.
 
     Mouth (Disk): a body is captured when its centroid crosses the disk's plane from the front
     (+normal) side to the back within the radius at some time t <= by (frames joined by
@@ -529,10 +541,11 @@ class Capture(AbstractTarget):
     name: str | None = eqx.field(static=True)
     softness: float = eqx.field(static=True)
     entry_penalty: float = eqx.field(static=True)
+    margin: float = eqx.field(static=True)
 
     def __init__(self, bodies: str, region: AbstractRegion, by: float, *,
                  indices: Sequence[int] | None = None, weight: float = 1.0,
-                 softness: float = 0.01, entry_penalty: float = 0.0,
+                 softness: float = 0.01, entry_penalty: float = 0.0, margin: float = 0.0,
                  name: str | None = None):
         self.bodies, self.indices, self.weight, self.name = _check_common(
             "Capture", bodies, indices, weight, name)
@@ -541,10 +554,16 @@ class Capture(AbstractTarget):
         self.softness = _check_number(f"Capture({bodies})", "softness", softness, positive=True)
         self.entry_penalty = _check_number(f"Capture({bodies})", "entry_penalty",
                                            entry_penalty, minimum=0.0)
+        self.margin = _check_number(f"Capture({bodies})", "margin", margin, minimum=0.0)
+        if isinstance(self.region, Disk) and is_concrete(self.region.radius) and \
+                np.float32(self.margin) >= np.asarray(self.region.radius, np.float32):
+            raise ValueError(f"Capture({bodies}): margin = {self.margin:g} m must be less than "
+                             f"the mouth's radius {float(self.region.radius):g} m")
 
     def _kind_label(self) -> str:
         region = _region_name(self.region)
-        return f"Capture({self._group_text()}, {region}, by={_time_text(self.by)})"
+        margin = f", margin={self.margin:g} m" if self.margin else ""
+        return f"Capture({self._group_text()}, {region}, by={_time_text(self.by)}{margin})"
 
     def validate(self, scene, t1: float) -> None:
         super().validate(scene, t1)
@@ -560,9 +579,9 @@ class Capture(AbstractTarget):
         c = self._centroids(traj)
         if not isinstance(self.region, Disk):
             x = _at_times(traj.times, c, self.by)
-            return self.weight * goal_hinge(self.region.signed_distance(x))
+            return self.weight * goal_hinge(self.region.signed_distance(x) + self.margin)
         a, b, valid = _segments_to(traj.times, c, self.by)
-        disk = self.region
+        disk = self._mouth(self.margin)
         ha, hb, p = _plane_crossing(disk, a, b)
         # How far the segment is from a capturing one: its point nearest the plane must be
         # within the radius, its end on or behind the plane and its start in front of it.
@@ -591,12 +610,27 @@ class Capture(AbstractTarget):
         return self.weight * goal_hinge(soft_min + self.entry_penalty * depth)
 
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        return self._met(traj, 0.0)
+
+    def met_with_margin(self, traj: Trajectory) -> Bool[Array, " B"]:
+        return self._met(traj, self.margin)
+
+    def _met(self, traj: Trajectory, margin: float) -> Bool[Array, " B"]:
         c = self._centroids(traj)
         if not isinstance(self.region, Disk):
-            return self.region.contains(_at_times(traj.times, c, self.by))
+            x = _at_times(traj.times, c, self.by)
+            return self.region.signed_distance(x) <= -margin if margin else \
+                self.region.contains(x)
+        disk = self._mouth(margin)
         a, b, valid = _segments_to(traj.times, c, self.by)
-        was_inside = _was_inside(self.region, a)
-        return jnp.any(_capturing(self.region, a, b, valid, was_inside), axis=0)
+        was_inside = _was_inside(disk, a)
+        return jnp.any(_capturing(disk, a, b, valid, was_inside), axis=0)
+
+    def _mouth(self, margin: float) -> Disk:
+        """The mouth as the residual sees it: its radius less ``margin``."""
+        if not margin:
+            return self.region
+        return eqx.tree_at(lambda d: d.radius, self.region, self.region.radius - margin)
 
 
 class Avoid(AbstractTarget):

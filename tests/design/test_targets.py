@@ -244,6 +244,29 @@ def test_capture_slope_far_away():
         np.testing.assert_allclose(jnp.sum(g, axis=(0, 1)), slope, atol=1e-5)
 
 
+def test_capture_margin_asks_for_the_inner_disk_and_met_stays_exact():
+    """Straight down through the mouth (radius 0.3 m) at 0.1 m and at 0.25 m from its axis:
+    both are captured; with a 0.1 m margin only the first is within the margin, the second's
+    residual is its 0.05 m outside the inner disk's rim, and the ranking sees the same."""
+    near = line([0.1, 0.0, 1.0], [0.1, 0.0, -1.0], TIMES, 0, 2)
+    rim = line([0.25, 0.0, 1.0], [0.25, 0.0, -1.0], TIMES, 0, 2)
+    tr = traj(TIMES, np.stack([near, rim], 1))
+    cap = Capture("leaves", MOUTH, by=2.0, softness=1e-4, margin=0.1)
+    np.testing.assert_array_equal(met(cap, tr), [True, True])
+    np.testing.assert_array_equal(np.asarray(cap.met_with_margin(tr)), [True, False])
+    # the rim's body: its crossing segment is 0.05 m out, its next one below the plane
+    np.testing.assert_allclose(res(cap, tr), [goal(0.0), goal(0.05)], atol=2e-4)
+    assert cap.label == "Capture(leaves, Disk, by=2.0 s, margin=0.1 m)"
+    box = ad.Box([-0.5, -0.5, 0.0], [0.5, 0.5, 1.0])
+    inside = np.tile([0.0, 0.0, 0.95], (5, 1, 1))  # 5 cm inside the box's top
+    vol = Capture("leaves", box, by=2.0, margin=0.1)
+    assert bool(met(vol, traj(TIMES, inside))[0])
+    assert not bool(np.asarray(vol.met_with_margin(traj(TIMES, inside)))[0])
+    np.testing.assert_allclose(res(vol, traj(TIMES, inside)), [goal(0.05)], atol=1e-5)
+    with pytest.raises(ValueError, match=r"margin = 0.3 m must be less than the mouth's radius"):
+        Capture("leaves", MOUTH, by=2.0, margin=0.3)
+
+
 def test_capture_volume_inside_at_deadline():
     box = ad.Box([-0.5, -0.5, 0.0], [0.5, 0.5, 1.0])
     stays = line([0.0, 0.0, 3.0], [0.0, 0.0, 0.5], TIMES, 0, 2)
