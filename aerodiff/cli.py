@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else int(e.code is not None)
     if args.command == "solve":
         return solve(args.scene, out=args.out, max_steps=args.max_steps, quiet=args.quiet,
-                     export=args.export, fps=args.fps)
+                     export=args.export, fps=args.fps, ensemble=args.ensemble)
     if args.list:
         return _list_scenes()
     if args.name in scenes.problem_names() and not args.forward:
@@ -113,6 +113,10 @@ def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
     solve_parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="the scene file")
     solve_parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                               help="output folder (default ./aerodiff-out/SCENE)")
+    solve_parser.add_argument("--ensemble", type=int, nargs="*", default=None, metavar="SEED",
+                              help="solve over the bodies redrawn from these seeds too (the "
+                              "file's [solve] ensemble; none given: none); a design that "
+                              "must hold for tumbling leaves wants one or two")
     solve_parser.add_argument("--max-steps", type=int, default=None, metavar="N",
                               help="solver iterations at most (default: the file's [solve])")
     solve_parser.add_argument("--quiet", action="store_true",
@@ -217,8 +221,9 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     ``report.json`` (targets met before, after and on held-out bodies, parameters,
     statistics, history) and (unless ``animation=False``) ``animation.gif`` (the solved
     design, its targets drawn) into ``out`` (default ``./aerodiff-out/NAME``). ``body`` as
-    for :func:`demo`. Returns 0 once the files are written (the report says how well the
-    design meets its targets)."""
+    for :func:`demo`. Returns the exit status of ``aerodiff solve``: 0 when the design meets
+    its goals (the problem's goal fraction of the bodies), :data:`EXIT_NOT_SOLVED` when not
+    (the files are written all the same)."""
     from . import __version__
     from .design.solve import solve as solve_design
 
@@ -261,8 +266,11 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     if animation:
         _write_animation(out / "animation.gif", result.trajectory, result.scene,
                          problem.targets, small)
-    _say(f"done: {result.message}")
-    return 0
+    if result.result.successful:
+        _say(f"done: {result.message}; written to {out}")
+        return 0
+    _say(f"not solved: {result.message}; written to {out} (exit status {EXIT_NOT_SOLVED})")
+    return EXIT_NOT_SOLVED
 
 
 def _goal_indices(problem) -> list[int]:
@@ -310,7 +318,8 @@ def _fail(message: str) -> int:
 
 def solve(scene_file: Path | str, *, out: Path | str | None = None,
           max_steps: int | None = None, quiet: bool = False,
-          export: Path | str | None = None, fps: float = 24.0) -> int:
+          export: Path | str | None = None, fps: float = 24.0,
+          ensemble: list[int] | None = None) -> int:
     """Solve the design problem of the scene file ``scene_file`` (:mod:`aerodiff.io`).
 
     Writes ``solved.toml`` (the solved scene, loadable), ``report.json`` (targets met before
@@ -319,7 +328,8 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     ``./aerodiff-out/<file name without .toml>``). An interrupted or failed solve still
     writes its best design. With ``export`` (a folder), the solved design's trajectory is
     also written there at ``fps`` frames per second (:func:`aerodiff.export.export`; glTF
-    only when pygltflib is installed).
+    only when pygltflib is installed). ``ensemble`` (seeds) replaces the file's ``[solve]
+    ensemble``: the design is solved over the bodies redrawn from each seed too.
 
     Returns:
         0 when the solve converged or met every target; :data:`EXIT_NOT_SOLVED` (3) when it
@@ -339,6 +349,9 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     say(f"aerodiff {__version__}: solve {scene_file}")
     try:
         problem = io.load(scene_file)
+        if ensemble is not None:
+            spec = {**problem.spec, "solve": {**problem.spec["solve"], "ensemble": ensemble}}
+            problem = io.from_spec(spec, source=problem.source)
         if not problem.targets:
             raise io.SceneFileError(f"{scene_file}: no [[targets]]: nothing to solve for")
         if problem.free is None:

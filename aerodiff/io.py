@@ -166,6 +166,10 @@ class SolveSettings:
             leaves); shadow_rate: the shadow particles' drag rate, 1/s.
         checkpoint: the simulator's gradient checkpointing.
         ensemble: extra seeds: the design is optimised over the bodies redrawn from each.
+        goals: the names of the ``[[targets]]`` that say whether the design succeeds (their
+            ``name`` keys; empty: all of them); the others only shape the solve.
+        goal_fraction: the fraction of bodies (0-1] that must meet each goal for the design
+            to count as solved.
     """
 
     t1: float
@@ -183,11 +187,14 @@ class SolveSettings:
     checkpoint: str = "nested"
     patience: int = 8
     ensemble: tuple[int, ...] = ()
+    goals: tuple[str, ...] = ()
+    goal_fraction: float = 1.0
 
     def solve_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`~aerodiff.design.solve.solve` (all but ensemble)."""
+        """Keyword arguments of :func:`~aerodiff.design.solve.solve` (all but ensemble and
+        goals, which :meth:`Problem.solve` gives as target indices)."""
         out = dataclasses.asdict(self)
-        del out["ensemble"]
+        del out["ensemble"], out["goals"]
         return out
 
 
@@ -223,6 +230,14 @@ class Problem:
                 and all(bool(eqx.tree_equal(getattr(self, k), getattr(other, k)))
                         for k in trees))
 
+    @property
+    def goals(self) -> list[int] | None:
+        """Indices of the targets named by ``[solve] goals`` (None: every target)."""
+        if not self.settings.goals:
+            return None
+        names = [t.name for t in self.targets]
+        return [names.index(g) for g in self.settings.goals]
+
     def solve(self, **options):
         """:func:`~aerodiff.design.solve.solve` this problem; ``options`` override the
         ``[solve]`` settings (e.g. ``max_steps=5, verbose=False``). Returns a DesignResult."""
@@ -235,7 +250,8 @@ class Problem:
                 f"{self.source}: there is no [free] table: name the free parameters, "
                 'e.g. [free] names = ["flow.wind.velocity"]')
         kwargs = self.settings.solve_kwargs() | {"ensemble": self.ensemble,
-                                                 "holdout": self.holdout} | options
+                                                 "holdout": self.holdout,
+                                                 "goals": self.goals} | options
         return solve(self.scene, self.targets, self.free, **kwargs)
 
 
@@ -311,6 +327,12 @@ def from_spec(spec: Mapping[str, Any], *, source: str = "<spec>") -> Problem:
                          + _show(targets_spec))
     targets = [_target(_Where(source, f"[[targets]] #{i}"), table, scene, settings.t1)
                for i, table in enumerate(targets_spec, 1)]
+    names = [t.name for t in targets]
+    for goal in settings.goals:
+        if goal not in names:
+            raise _Where(source, "[solve]").error(
+                "goals", f"no target named {goal!r}; the targets' names are "
+                f"{[n for n in names if n]} (a goal target needs a name key)")
 
     free_params = None
     if "free" in spec:
@@ -654,6 +676,17 @@ def _settings(at: _Where, table) -> SolveSettings:
         if not isinstance(seeds, list):
             raise at.error("ensemble", f"expected a list of seeds, got {_show(seeds)}")
         out["ensemble"] = tuple(_integer(at, "ensemble", s, minimum=0) for s in seeds)
+    if "goals" in v:
+        goals = v["goals"]
+        if not isinstance(goals, list) or not all(isinstance(g, str) for g in goals):
+            raise at.error("goals", f'expected a list of target names (their "name" keys), '
+                           f"got {_show(goals)}")
+        out["goals"] = tuple(goals)
+    if "goal_fraction" in v:
+        fraction = _number(at, "goal_fraction", v["goal_fraction"], positive=True)
+        if fraction > 1:
+            raise at.error("goal_fraction", f"expected a fraction in (0, 1], got {fraction:g}")
+        out["goal_fraction"] = fraction
     n_steps = round(out["t1"] / out["dt"])
     if n_steps < 1 or abs(n_steps * out["dt"] - out["t1"]) > 1e-6 * max(1.0, out["t1"]):
         raise at.error("dt", f"t1 = {out['t1']:g} s is not a whole number of steps "

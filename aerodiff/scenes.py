@@ -162,6 +162,10 @@ class Problem:
         free_spec: the free parameters as given to :func:`~aerodiff.design.free.free`, in
             scene-file form ``{"names": [...], "bounds": {...}, "ties": [...]}``; None: they
             are recovered from ``free``.
+        ensemble: further draws of the bodies (``bodies`` dicts like the scene's) that the
+            design is optimised over too (``solve(..., ensemble=...)``); empty for none.
+        ensemble_seeds: the seeds those draws come from, for the scene file's ``[solve]
+            ensemble`` (the recipes redraw them).
 
     Unpacks as ``scene, targets, free, settings = problem(...)``. :meth:`to_io` gives it as
     an :class:`aerodiff.io.Problem`, which :func:`aerodiff.io.save` writes to a scene file.
@@ -176,6 +180,8 @@ class Problem:
     recipes: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     free_spec: dict[str, Any] | None = None
     goals: tuple[int, ...] | None = None
+    ensemble: tuple[dict[str, AbstractBody], ...] = ()
+    ensemble_seeds: tuple[int, ...] = ()
 
     def success(self, report: list[dict]) -> float:
         """The mean fraction of bodies meeting the goal targets, from a solve's report (or
@@ -194,6 +200,10 @@ class Problem:
         solve = {"t1": self.settings.t1, "dt": self.settings.dt,
                  "substeps": self.settings.substeps,
                  **{k: v for k, v in self.options.items() if k in keys}}
+        if self.goals is not None:
+            solve["goals"] = [self.targets[i].name for i in self.goals]
+        if self.ensemble_seeds:
+            solve["ensemble"] = list(self.ensemble_seeds)
         return io.to_spec(self.scene, self.targets,
                           self.free if self.free_spec is None else self.free_spec, solve,
                           holdout=self.holdout, recipes=self.recipes)
@@ -210,6 +220,10 @@ class Problem:
         """Keyword arguments for ``solve(p.scene, p.targets, p.free, **p.solve_kwargs())``."""
         kwargs = {"t1": self.settings.t1, "dt": self.settings.dt,
                   "substeps": self.settings.substeps, **self.options}
+        if self.goals is not None:
+            kwargs["goals"] = list(self.goals)
+        if self.ensemble:
+            kwargs["ensemble"] = list(self.ensemble)
         if self.holdout is not None:
             kwargs["holdout"] = self.holdout
         return kwargs
@@ -439,6 +453,16 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
     return scene, _settings([scene], t1=4.0, dt=1 / 240, save_every=4)
 
 
+LEAF_MARGIN = 0.1
+"""m: the cyclone bin's :class:`Capture` ``margin`` for six-triangle leaves: the solve asks
+them through the mouth within 0.2 m of its axis (radius 0.3 m), so that a leaf whose flight
+another draw or another CPU's rounding moves a little is still caught."""
+
+LEAF_ENSEMBLE = 1
+"""Further draws of the leaves (seeds ``seed + 2``, ...) that the cyclone bin's leaf problem
+is solved over: the loss of twice as many tumbling leaves is half as noisy, and the design
+is not fitted to one draw's chance flights."""
+
 LEAF_ENTRY_PENALTY = 2.0
 """The cyclone bin's :class:`Capture` ``entry_penalty`` for six-triangle leaves (solved with
 shadow gradients), see :class:`Capture`; particles (exact gradients) do better without it
@@ -496,9 +520,16 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     (``options["gradients"] = "shadow"``, :mod:`~aerodiff.design.shadow`): the exact
     sensitivities of leaves tumbling for 4 s grow by 5 to over 38 orders of magnitude (a
     chaotic flight; in float32 the Jacobian overflows) and are no guide to the solver, while
-    the fraction of leaves a design catches changes smoothly. Seed 0, 100 leaves: 35% -> 98%
-    captured, 98% of held-out leaves, in 40 s (other draws: ``docs/architecture.md``).
-    Particle leaves (``body="particles"``) keep exact gradients.
+    the fraction of leaves a design catches changes smoothly. Their loss is noisy at every
+    scale (another CPU's rounding sends some leaves elsewhere), so the leaf problem is solved
+    for designs that hold: over a second draw of the leaves (:data:`LEAF_ENSEMBLE`, seed
+    ``seed + 2``), with the mouth's residual asking for a margin (:data:`LEAF_MARGIN`), and
+    without stopping early (``patience`` = ``max_steps``). Particle leaves
+    (``body="particles"``) keep exact gradients. Measured over instruction sets and seeds:
+    ``benchmarks/README.md`` ("Robustness").
+
+    The design counts as solved (``result.successful``, the exit status of ``aerodiff demo``)
+    when at least 95% of the bodies are captured (80% when ``small``).
 
     Arguments:
         n, seed, small, body: as for :func:`cyclone_bin`.
@@ -511,20 +542,27 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     ties = [("flow.inhale.centre", "flow.cyclone.centre")]
     fp = free(scene, *_CYCLONE_BOUNDS, bounds=_CYCLONE_BOUNDS, ties=ties)
     n = scene.bodies["leaves"].count
+    leaves = body == "leaves"
+    seeds = tuple(seed + 2 + k for k in range(LEAF_ENSEMBLE)) if leaves else ()
+    ensemble = tuple(cyclone_bin(n=n, seed=s, small=small, body=body)[0].bodies for s in seeds)
+    steps = max_steps or (25 if small else 40)
     return Problem(
         scene=scene,
         targets=(Capture("leaves", BIN_MOUTH, by=4.0, name="mouth",
-                         entry_penalty=LEAF_ENTRY_PENALTY if body == "leaves" else 0.0),
+                         entry_penalty=LEAF_ENTRY_PENALTY if leaves else 0.0,
+                         margin=LEAF_MARGIN if leaves else 0.0),
                  *(Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT, name=wall_name)
                    for wall, wall_name in zip(BIN_WALLS, BIN_WALL_NAMES, strict=True))),
         goals=(0,),
         free=fp,
         settings=_settings([scene, strongest], settings.t1, settings.dt, settings.save_every),
-        options={"max_steps": max_steps or (25 if small else 40),
-                 **({"gradients": "shadow"} if body == "leaves" else {})},
+        options={"max_steps": steps, "goal_fraction": 0.8 if small else 0.95,
+                 **({"gradients": "shadow", "patience": steps} if leaves else {})},
         holdout=held_out.bodies,
         recipes=_recipes(body, n, seed, _cyclone_patch(), flat=True),
         free_spec={"names": list(_CYCLONE_BOUNDS), "bounds": _CYCLONE_BOUNDS, "ties": ties},
+        ensemble=ensemble,
+        ensemble_seeds=seeds,
     )
 
 

@@ -320,7 +320,7 @@ def solved(tmp_path_factory):
 def test_solve_succeeds_and_shows_progress(solved):
     status, stdout, stderr, out = solved
     assert status == 0, stdout + stderr
-    for words in ("solve", "compiling", "step   1", "loss", "3/3 met", "done"):
+    for words in ("solve", "compiling", "step   1", "loss", "3/3]", "0 -> 3 of 3 met", "done"):
         assert words in stdout
     assert {p.name for p in out.iterdir()} == {"solved.toml", "report.json",
                                                 "trajectories.png"}

@@ -2,7 +2,11 @@
 closed forms, their settings and free parameters, the problem registry, and small solves
 against measured bars (full-size figures are the benchmark's)."""
 
+import json
 import math
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -210,6 +214,31 @@ def test_cyclone_solve_captures_most_particle_leaves(cyclone_solve):
     assert _through_the_wall(result.trajectory, met) <= 3
     losses = [h["best_loss"] for h in result.history]
     assert losses[-1] < 0.5 * result.history[0]["loss"]
+
+
+_SOLVE_ELSEWHERE = """
+import json, warnings
+warnings.simplefilter("ignore")
+from aerodiff import scenes
+from aerodiff.design.solve import solve
+p = scenes.problem("cyclone_bin", small=True, body="particles")
+r = solve(p.scene, p.targets, p.free, **p.solve_kwargs(), verbose=False)
+print(json.dumps([r.report[0]["met"], r.holdout_report[0]["met"]]))
+"""
+
+
+def test_cyclone_solve_holds_under_another_instruction_set(cyclone_solve):
+    """The same small solve compiled for SSE4.2 (another CPU's float rounding, in a fresh
+    process): within 1 body of 30 of this process's, caught and held out. Measured: 27 and
+    29-30 under SSE4_2, AVX2 and this machine's AVX-512."""
+    _, result = cyclone_solve
+    env = dict(os.environ, XLA_FLAGS="--xla_cpu_max_isa=SSE4_2")
+    out = subprocess.run([sys.executable, "-c", _SOLVE_ELSEWHERE], env=env, text=True,
+                         capture_output=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    caught, held = json.loads(out.stdout.strip().splitlines()[-1])
+    assert abs(caught - result.report[0]["met"]) <= 1
+    assert abs(held - result.holdout_report[0]["met"]) <= 1
 
 
 # --- the slide ----------------------------------------------------------------------------

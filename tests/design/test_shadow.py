@@ -125,24 +125,41 @@ def test_solve_rejects_bad_gradients_before_tracing():
 def test_shadow_solve_catches_more_six_triangle_leaves():
     """The cyclone bin with 30 six-triangle leaves: the shadow-gradient solve the problem sets
     up catches clearly more of them than the rough design (13 -> 25 here; with 12 leaves a
-    few flips of chaotic flights hide the trend)."""
+    few flips of chaotic flights hide the trend). Without the problem's second draw, which
+    would double the test's time."""
     p = scenes.problem("cyclone_bin", small=True, n=30, body="leaves", max_steps=12)
-    assert p.options["gradients"] == "shadow"
-    res = ad.solve(p.scene, p.targets, p.free, **{**p.solve_kwargs(), "verbose": False})
+    assert p.options["gradients"] == "shadow" and len(p.ensemble) == scenes.LEAF_ENSEMBLE
+    kwargs = {**p.solve_kwargs(), "verbose": False}
+    del kwargs["ensemble"]
+    res = ad.solve(p.scene, p.targets, p.free, **kwargs)
     before, after = res.initial_report[0]["met"], res.report[0]["met"]
     assert after >= before + 5, (before, after, res.message)
     assert res.stats["gradients"] == "shadow"
     assert res.history[-1]["best_loss"] < res.history[0]["loss"]
 
 
-def test_shadow_gradients_make_the_trust_region_tolerate_noise():
-    from aerodiff.design.solve import NOISY_TRUST_REGION, _make_solver
+def test_shadow_gradients_give_the_named_solvers_a_trust_region_that_tolerates_noise():
+    """With shadow gradients Levenberg-Marquardt takes a step whose loss rose by less than
+    the predicted decrease (a classical region refuses it) and halves, not quarters, the
+    region on a rejection; a solver instance given by the user is left as it is."""
+    import lineax as lx
 
-    plain = _make_solver("levenberg_marquardt", 1e-4, 1e-6)
-    noisy = _make_solver("levenberg_marquardt", 1e-4, 1e-6, noisy=True)
-    assert float(plain.search.low_cutoff) > 0
-    assert float(noisy.search.low_cutoff) == NOISY_TRUST_REGION["low_cutoff"] < 0
-    assert float(noisy.search.low_constant) == NOISY_TRUST_REGION["low_constant"]
-    # an instance given by the user is left as it is
+    from aerodiff.design.solve import _make_solver
+
+    residual, jac, y = jnp.array([3.0, 4.0]), lx.MatrixLinearOperator(jnp.eye(2)), jnp.zeros(2)
+    info = optx.FunctionInfo.ResidualJac(residual, jac)
+    trial = y + jnp.array([-0.1, -0.1])  # predicted: 0.5 (|r + d|^2 - |r|^2) = -0.69
+
+    def take(search, loss):
+        after = optx.FunctionInfo.Residual(jnp.array([jnp.sqrt(2 * loss), 0.0]))
+        size, accept, _, _ = search.step(jnp.array(False), y, trial, info, after,
+                                         search.init(y, info))
+        return bool(accept), float(size)
+
+    plain = _make_solver("levenberg_marquardt", 1e-4, 1e-6).search
+    noisy = _make_solver("levenberg_marquardt", 1e-4, 1e-6, noisy=True).search
+    assert take(plain, 12.5 + 0.5) == (False, 0.25)
+    assert take(noisy, 12.5 + 0.5) == (True, 1.0)
+    assert take(noisy, 12.5 + 0.8) == (False, 0.5)
     mine = optx.LevenbergMarquardt(rtol=1e-3, atol=1e-5)
     assert _make_solver(mine, 1e-4, 1e-6, noisy=True) is mine

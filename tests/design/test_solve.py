@@ -51,12 +51,64 @@ def test_solved_wind_is_near_the_closed_form(wind_solve):
 
 def test_history_and_stats(wind_solve):
     _, _, result = wind_solve
-    losses = [h["best_loss"] for h in result.history]
-    assert losses == sorted(losses, reverse=True)
     assert result.history[-1]["best_loss"] < result.history[0]["loss"]
     for key in ("iterations", "seconds", "first_step_s", "jac", "residuals", "free_values"):
         assert key in result.stats
     assert result.stats["free_values"] == 3
+    assert result.stats["goal_fraction"] == {"required": 1.0, "before": 0.0, "after": 1.0,
+                                             "held_out": None}
+
+
+def test_the_best_design_is_ranked_by_the_goals_then_by_the_loss():
+    """Two targets, the second the goal: the design returned is the evaluated one with the
+    most bodies meeting the goal, the lowest loss among those, not the lowest loss."""
+    scene = _scene()
+    near = Keyframe("dust", time=T1, region=ad.Sphere([0.4, 0.0, 1.0], 0.05), weight=0.2,
+                    name="near")
+    goal = Keyframe("dust", time=T1, region=ad.Sphere(GOAL, 0.3), name="far")
+    seen = []
+    result = solve(scene, [near, goal], free(scene, "flow.wind.velocity"), T1, DT,
+                   max_steps=12, goals=[1], verbose=False,
+                   callback=lambda **info: seen.append(info))
+    ranks = [(info["met"][1], -info["loss"]) for info in seen]
+    best = seen[ranks.index(max(ranks))]
+    np.testing.assert_array_equal(result.parameters["flow.wind.velocity"],
+                                  best["parameters"]["flow.wind.velocity"])
+    assert result.stats["goals"] == [1]
+
+
+def test_a_solve_that_cannot_improve_returns_the_initial_design(capsys):
+    """The only free parameter, a source 1 km away, cannot move the bodies: the initial
+    design comes back, and neither the result nor the last line calls it solved."""
+    dust = ad.Particles(X0, mass=1e-3, drag=4e-2)
+    far = ad.PointSource(centre=[[1000.0, 0.0, 0.0]], strength=[1e-3], core_radius=0.1)
+    scene = ad.Scene(ad.Flow(far=far), {"dust": dust}, gravity=(0.0, 0.0, 0.0))
+    target = Keyframe("dust", time=T1, region=ad.Sphere(GOAL, 0.1), name="goal")
+    fp = free(scene, "flow.far.strength", bounds={"flow.far.strength": (-1.0, 1.0)})
+    with pytest.warns(UserWarning):  # the guardrails: this deadline cannot be met
+        result = solve(scene, [target], fp, T1, DT, max_steps=6, verbose=True)
+    assert result.result is Outcome.no_improvement and not result.result.successful
+    assert result.scene is scene
+    np.testing.assert_array_equal(result.parameters["flow.far.strength"],
+                                  result.initial_parameters["flow.far.strength"])
+    assert result.report[0]["met"] == result.initial_report[0]["met"] == 0
+    last = capsys.readouterr().out.strip().splitlines()
+    assert "no design better than the initial one" in last[-2]
+    assert last[-1].strip().startswith("goal: Keyframe(dust") and "0 -> 0 of 3 met" in last[-1]
+
+
+def test_a_failing_callback_ends_the_solve_with_the_best_design():
+    scene = _scene()
+    target = Keyframe("dust", time=T1, region=ad.Sphere(GOAL, 0.05))
+
+    def broken(**info):
+        if info["step"] == 2:
+            raise RuntimeError("the progress bar broke")
+
+    result = solve(scene, [target], free(scene, "flow.wind.velocity"), T1, DT, max_steps=20,
+                   verbose=False, callback=broken)
+    assert result.result is Outcome.callback_failed and len(result.history) == 2
+    assert "callback raised" in result.message
 
 
 def test_interrupt_keeps_the_best_design():
@@ -102,6 +154,18 @@ def test_bad_input_is_refused_before_tracing():
         solve(scene, [target], fp, T1, DT, max_steps=0)
     with pytest.raises(ValueError):  # a target after the end of the simulation
         solve(scene, [Keyframe("dust", time=2 * T1, region=ad.Sphere(GOAL, 0.3))], fp, T1, DT)
+    with pytest.raises(ValueError, match=r"goals must be distinct indices into the 1 targets"):
+        solve(scene, [target], fp, T1, DT, goals=[1])
+    with pytest.raises(ValueError, match=r"goal_fraction must be in \(0, 1\]"):
+        solve(scene, [target], fp, T1, DT, goal_fraction=1.5)
+    with pytest.raises(ValueError, match="patience must be a positive integer"):
+        solve(scene, [target], fp, T1, DT, patience=-1)
+    with pytest.raises(ValueError, match="frame_rate must be"):
+        solve(scene, [target], fp, T1, DT, frame_rate=-60)
+    with pytest.raises(TypeError, match="callback must be callable"):
+        solve(scene, [target], fp, T1, DT, callback="print")
+    with pytest.raises(ValueError, match=r"holdout has the body groups \['p'\]"):
+        solve(scene, [target], fp, T1, DT, holdout={"p": scene.bodies["dust"]})
     with pytest.raises(ValueError, match="ensemble member"):
         solve(scene, [target], fp, T1, DT,
               ensemble=[{"dust": ad.Particles(jnp.zeros((5, 3)))}])
