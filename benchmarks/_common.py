@@ -219,6 +219,15 @@ def time_calls(fn, repeats: int) -> dict:
                 peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
+def print_json(result: dict, out: str | None = None, indent: int = 2) -> None:
+    """Print a benchmark's result as JSON on stdout, and also write it to ``out``."""
+    text = json.dumps(result, indent=indent)
+    print(text)
+    if out:
+        with open(out, "w") as f:
+            f.write(text)
+
+
 def emit(result: dict) -> None:
     """Print a worker's result on the line the parent reads."""
     print(RESULT_TAG + json.dumps(result), flush=True)

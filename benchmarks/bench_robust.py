@@ -33,7 +33,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _common import emit, log, machine, machine_load, spawn
+from _common import emit, log, machine, machine_load, print_json, spawn
 
 ISAS = ("SSE4_2", "AVX", "AVX2", "native")
 PROBLEMS = ("cyclone_bin:leaves", "cyclone_bin:particles", "second_bin:leaves",
@@ -262,12 +262,7 @@ def main(argv=None) -> int:
         emit(worker(args))
         return 0
     if args.baseline:
-        out = time_against(args)
-        text = json.dumps(out, indent=1)
-        print(text)
-        if args.out:
-            with open(args.out, "w") as f:
-                f.write(text)
+        print_json(time_against(args), args.out, indent=1)
         return 0
     if args.quick:
         args.isas, args.seeds = list(QUICK["isas"]), list(QUICK["seeds"])
@@ -296,13 +291,8 @@ def main(argv=None) -> int:
                     f"{run['held_out']:.2f}, fresh {run.get('fresh', float('nan')):.3f}, "
                     f"{run['steps']} steps, {run['outcome']}, {run['seconds']:.1f} s"
                     if "caught" in run else f"failed: {run.get('error')}"))
-    out = {"runs": runs, "summary": summarise(runs), "overrides": args.set, "machine": machine(),
-           "wall_s": time.time() - t_start}
-    text = json.dumps(out, indent=1)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text)
+    print_json({"runs": runs, "summary": summarise(runs), "overrides": args.set,
+                "machine": machine(), "wall_s": time.time() - t_start}, args.out, indent=1)
     return 0
 
 

@@ -18,7 +18,7 @@ took to reach aerodiff's final success rate (or null), and the ratio.
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
 import time
 
@@ -26,6 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import print_json
 
 
 def _success(problem, scene) -> float:
@@ -157,11 +160,7 @@ def main(argv=None):
         out["scipy_lbfgsb_fd"] = theirs
         if theirs["seconds_to_goal"]:
             out["time_ratio_scipy_over_aerodiff"] = theirs["seconds_to_goal"] / ours["seconds"]
-    text = json.dumps(out, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text)
+    print_json(out, args.out)
     return 0
 
 

@@ -137,8 +137,10 @@ def test_far_move_after_solve():
     assert far_moves(scene, moved(2.0, strength=-1e3), targets, fp) == []  # not metres
 
 
-@pytest.fixture(scope="module", params=[(name, body) for name in ("cyclone_bin", "slide", "path")
-                                        for body in ("leaves", "particles")],
+# each problem with its default bodies, and the cyclone bin with particle leaves too (the
+# slide and the path with six-triangle leaves would compile two more leaf draws)
+@pytest.fixture(scope="module", params=[("cyclone_bin", "leaves"), ("cyclone_bin", "particles"),
+                                        ("slide", "particles"), ("path", "particles")],
                 ids=lambda p: "-".join(p))
 def builtin(request):
     name, body = request.param
