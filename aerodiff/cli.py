@@ -9,9 +9,9 @@ a report (``report.json``, or ``summary.json`` for a forward scene) and an anima
 (:mod:`aerodiff.io`) and writes the solved scene (``solved.toml``), a report
 (``report.json``) and the paths before and after (``trajectories.png``); ``--export FOLDER``
 also writes the solved design's trajectory for animation tools (:mod:`aerodiff.export`).
-Exit status: 0 when the solve converged or met every target, 3 when it did not
-(interrupted, stalled, out of steps: the best design is written all the same), 2 for bad
-arguments or a bad scene file.
+Exit status, for both: 0 when the design meets its goals (the goal targets met by the
+problem's goal fraction of the bodies), 3 when it does not (interrupted, stalled, out of
+steps: the best design is written all the same), 2 for bad arguments or a bad scene file.
 """
 
 from __future__ import annotations
@@ -107,8 +107,9 @@ def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
         "solve", help="solve a scene file's design problem; write the solved scene and a report",
         description="Solve the design problem of a TOML scene file (see aerodiff.io); write "
         "solved.toml, report.json and trajectories.png (before and after) into DIR. Exit "
-        f"status 0: solved; {EXIT_NOT_SOLVED}: not solved (the best design is written); "
-        "2: bad arguments or scene file.",
+        "status 0: solved (the [solve] goals met by its goal_fraction of the bodies); "
+        f"{EXIT_NOT_SOLVED}: not solved (the best design is written); 2: bad arguments or "
+        "scene file.",
     )
     solve_parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="the scene file")
     solve_parser.add_argument("--out", type=Path, default=None, metavar="DIR",
@@ -332,8 +333,8 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     ensemble``: the design is solved over the bodies redrawn from each seed too.
 
     Returns:
-        0 when the solve converged or met every target; :data:`EXIT_NOT_SOLVED` (3) when it
-        did not; 2 for a bad scene file or a design that cannot be simulated (nothing
+        0 when the design meets its goals (``result.successful``); :data:`EXIT_NOT_SOLVED`
+        (3) when not; 2 for a bad scene file or a design that cannot be simulated (nothing
         written).
     """
     from . import __version__, io
