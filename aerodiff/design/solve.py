@@ -279,10 +279,18 @@ def solve(
             raise ValueError(
                 f"solve: gradients='shadow' differentiates the flow and gravity only; free "
                 f"{', '.join(others)} would get no slope (use gradients='exact')")
+    try:
+        free.apply(scene, free.initial())
+    except (KeyError, ValueError, TypeError, AttributeError) as e:
+        raise ValueError(f"solve: free does not fit this scene (was it made from another "
+                         f"one?): {e}") from None
     if not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"solve: max_steps must be a positive integer, got {max_steps!r}")
-    if regularisation < 0:
-        raise ValueError(f"solve: regularisation must be >= 0, got {regularisation!r}")
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        positive_number(f"solve: {name}", value, "(a tolerance)")
+    if isinstance(regularisation, bool) or not isinstance(regularisation, int | float) or \
+            not math.isfinite(regularisation) or regularisation < 0:
+        raise ValueError(f"solve: regularisation must be a number >= 0, got {regularisation!r}")
     goal_list = _check_goals(goals, len(targets))
     if not (isinstance(goal_fraction, int | float) and 0 < goal_fraction <= 1):
         raise ValueError(f"solve: goal_fraction must be in (0, 1], got {goal_fraction!r}")

@@ -166,6 +166,14 @@ def test_bad_input_is_refused_before_tracing():
         solve(scene, [target], fp, T1, DT, callback="print")
     with pytest.raises(ValueError, match=r"holdout has the body groups \['p'\]"):
         solve(scene, [target], fp, T1, DT, holdout={"p": scene.bodies["dust"]})
+    with pytest.raises(ValueError, match=r"rtol must be a positive number \(a tolerance\)"):
+        solve(scene, [target], fp, T1, DT, rtol=float("nan"))
+    with pytest.raises(ValueError, match="regularisation must be a number >= 0, got 'a'"):
+        solve(scene, [target], fp, T1, DT, regularisation="a")
+    other = ad.Scene(ad.Flow(breeze=ad.Uniform([1.0, 0.0, 0.0])), scene.bodies,
+                     gravity=(0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="free does not fit this scene"):
+        solve(other, [target], fp, T1, DT)
     with pytest.raises(ValueError, match="ensemble member"):
         solve(scene, [target], fp, T1, DT,
               ensemble=[{"dust": ad.Particles(jnp.zeros((5, 3)))}])
