@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from . import scenes
+from ._output import say
 
 # The scene `aerodiff demo` runs without a NAME: the paper's garbage bin, solved (inverse
 # design). Scenes that are design problems are solved by `demo`; `--forward` only simulates.
@@ -140,7 +141,7 @@ def _list_scenes() -> int:
 
 
 def _say(text: str) -> None:
-    print(text, flush=True)
+    say(text)
 
 
 def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool = False,

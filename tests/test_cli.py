@@ -326,6 +326,24 @@ def test_solve_succeeds_and_shows_progress(solved):
                                                 "trajectories.png"}
 
 
+def test_a_closed_output_does_not_cost_the_solved_design(tmp_path):
+    """`aerodiff solve ... | tee log` and the reader goes away (Ctrl-C kills tee first):
+    the solve goes on without its progress lines and writes its files."""
+    import subprocess
+
+    scene_file = tmp_path / "scene.toml"
+    scene_file.write_text(SOLVE_TOML)
+    proc = subprocess.Popen([sys.executable, "-m", "aerodiff", "solve", str(scene_file),
+                             "--out", str(tmp_path / "out")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.readline().startswith(b"aerodiff")
+    proc.stdout.close()  # the reader is gone: every later line meets a broken pipe
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr.decode()[-2000:]
+    assert (tmp_path / "out" / "solved.toml").exists()
+    assert (tmp_path / "out" / "report.json").exists()
+
+
 def test_solved_scene_file_holds_the_solved_design(solved):
     """solved.toml loads; its wind brings every particle into the target sphere, by the
     exact discrete motion, and a simulation of the loaded scene agrees."""

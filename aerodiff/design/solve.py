@@ -22,6 +22,7 @@ import numpy as np
 import optimistix as optx
 
 from .._checks import positive_number
+from .._output import say
 from ..scene import Scene
 from ..sim import Trajectory, simulate
 from . import guardrails
@@ -383,11 +384,11 @@ def solve(
     first_step_s = None
     since_best = 0
     if verbose:
-        print(f"solve: {free.size} free values ({', '.join(free.names)}), {n_residuals} "
-              f"residuals, {type(opt).__name__} (jac={jac_mode}, {gradients} gradients), "
-              f"up to {max_steps} steps; goals: {', '.join(names[i] for i in goal_list)}"
-              + ("; the steps count bodies within each target's margin" if margined else "")
-              + "; compiling the first step ...", flush=True)
+        say(f"solve: {free.size} free values ({', '.join(free.names)}), {n_residuals} "
+            f"residuals, {type(opt).__name__} (jac={jac_mode}, {gradients} gradients), "
+            f"up to {max_steps} steps; goals: {', '.join(names[i] for i in goal_list)}"
+            + ("; the steps count bodies within each target's margin" if margined else "")
+            + "; compiling the first step ...")
     try:
         for k in range(max_steps):
             t0 = time.perf_counter()
@@ -410,8 +411,8 @@ def solve(
             if verbose:
                 met_text = ", ".join(f"{name} {int(m)}/{n}"
                                      for name, m, n in zip(names, met, totals, strict=True))
-                print(f"  step {k + 1:3d}  loss {loss:.4e}  best {best_loss:.4e}  "
-                      f"met [{met_text}]  {seconds:.2f} s", flush=True)
+                say(f"  step {k + 1:3d}  loss {loss:.4e}  best {best_loss:.4e}  "
+                    f"met [{met_text}]  {seconds:.2f} s")
             if callback is not None:
                 try:
                     callback(step=k + 1, loss=loss, best_loss=best_loss, met=entry["met"],
@@ -419,8 +420,8 @@ def solve(
                 except Exception as e:  # the user's code must not cost the design
                     outcome = Outcome.callback_failed
                     if verbose:
-                        print(f"solve: the callback raised {type(e).__name__}: {e}; keeping "
-                              "the best design so far", flush=True)
+                        say(f"solve: the callback raised {type(e).__name__}: {e}; keeping the "
+                            "best design so far")
                     break
             if finite and all(int(met[i]) == totals[i] for i in goal_list):
                 if rank >= best_rank:
@@ -437,7 +438,7 @@ def solve(
     except KeyboardInterrupt:
         outcome = Outcome.interrupted
         if verbose:
-            print("solve: interrupted; keeping the best design so far", flush=True)
+            say("solve: interrupted; keeping the best design so far")
     wall = time.perf_counter() - t_start
     solved = free.apply(scene, best_y)
     final = simulate(solved, t1, dt, **final_kwargs)
@@ -498,13 +499,13 @@ def solve(
         initial_trajectory=initial,
     )
     if verbose:
-        print(f"solve: {outcome.message} after {iterations} steps in {wall:.1f} s", flush=True)
+        say(f"solve: {outcome.message} after {iterations} steps in {wall:.1f} s")
         for line in outcome_lines(result):
-            print("  " + line, flush=True)
+            say("  " + line)
         if members_after:
             spread = [after, *members_after]
-            print(f"  the goals over the {len(spread)} draws solved on: "
-                  f"{min(spread):.0%}-{max(spread):.0%} of the bodies", flush=True)
+            say(f"  the goals over the {len(spread)} draws solved on: "
+                f"{min(spread):.0%}-{max(spread):.0%} of the bodies")
     return result
 
 
