@@ -41,6 +41,17 @@ def _solved(name, **size):
     return p, solve(p.scene, p.targets, p.free, **p.solve_kwargs(), verbose=False)
 
 
+_SOLVE_ELSEWHERE = """
+import json, warnings
+warnings.simplefilter("ignore")
+from aerodiff import scenes
+from aerodiff.design.solve import solve
+p = scenes.problem("cyclone_bin", small=True, body="particles")
+r = solve(p.scene, p.targets, p.free, **p.solve_kwargs(), verbose=False)
+print(json.dumps([r.report[0]["met"], r.holdout_report[0]["met"]]))
+"""
+
+
 # Module-scoped: every compiled simulation is shared by the tests that read it.
 @pytest.fixture(scope="module")
 def cyclone_leaves():
@@ -50,7 +61,13 @@ def cyclone_leaves():
 
 @pytest.fixture(scope="module")
 def cyclone_solve():
-    return _solved("cyclone_bin", small=True, body="particles")
+    """The small particle solve here, and the same solve compiled for SSE4.2 (another CPU's
+    rounding) in a fresh process running alongside it on the other core."""
+    env = dict(os.environ, XLA_FLAGS="--xla_cpu_max_isa=SSE4_2")
+    elsewhere = subprocess.Popen([sys.executable, "-c", _SOLVE_ELSEWHERE], env=env, text=True,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p, result = _solved("cyclone_bin", small=True, body="particles")
+    return p, result, elsewhere
 
 
 @pytest.fixture(scope="module")
@@ -199,11 +216,23 @@ def _through_the_wall(traj, met) -> int:
     return sum(bool(inside[: np.argmax(through[:, i]) + 1, i].any()) for i in np.flatnonzero(met))
 
 
+def test_cyclone_solve_holds_under_another_instruction_set(cyclone_solve):
+    """The same small solve compiled for SSE4.2 (another CPU's float rounding, in a fresh
+    process): within 1 body of 30 of this process's, caught and held out. Measured: 27 and
+    29-30 under SSE4_2, AVX2 and this machine's AVX-512."""
+    _, result, elsewhere = cyclone_solve
+    stdout, stderr = elsewhere.communicate(timeout=600)
+    assert elsewhere.returncode == 0, stderr[-2000:]
+    caught, held = json.loads(stdout.strip().splitlines()[-1])
+    assert abs(caught - result.report[0]["met"]) <= 1
+    assert abs(held - result.holdout_report[0]["met"]) <= 1
+
+
 def test_cyclone_solve_captures_most_particle_leaves(cyclone_solve):
     """30 particle leaves, 25 Levenberg-Marquardt steps, with the weak wall targets. Measured
     at seed 0: 7 -> 27 of 30 captured, 29 of 30 held-out (seed 1) bodies (without the walls:
     28 and 27). Full size (100, 40 steps, about 25 s here): 33 -> 96, held out 98."""
-    p, result = cyclone_solve
+    p, result, _ = cyclone_solve
     assert [type(t).__name__ for t in p.targets] == ["Capture"] + ["Avoid"] * 4
     assert p.goals == (0,) and p.success(result.report) == result.report[0]["fraction"]
     assert result.initial_report[0]["met"] <= 12
@@ -214,31 +243,6 @@ def test_cyclone_solve_captures_most_particle_leaves(cyclone_solve):
     assert _through_the_wall(result.trajectory, met) <= 3
     losses = [h["best_loss"] for h in result.history]
     assert losses[-1] < 0.5 * result.history[0]["loss"]
-
-
-_SOLVE_ELSEWHERE = """
-import json, warnings
-warnings.simplefilter("ignore")
-from aerodiff import scenes
-from aerodiff.design.solve import solve
-p = scenes.problem("cyclone_bin", small=True, body="particles")
-r = solve(p.scene, p.targets, p.free, **p.solve_kwargs(), verbose=False)
-print(json.dumps([r.report[0]["met"], r.holdout_report[0]["met"]]))
-"""
-
-
-def test_cyclone_solve_holds_under_another_instruction_set(cyclone_solve):
-    """The same small solve compiled for SSE4.2 (another CPU's float rounding, in a fresh
-    process): within 1 body of 30 of this process's, caught and held out. Measured: 27 and
-    29-30 under SSE4_2, AVX2 and this machine's AVX-512."""
-    _, result = cyclone_solve
-    env = dict(os.environ, XLA_FLAGS="--xla_cpu_max_isa=SSE4_2")
-    out = subprocess.run([sys.executable, "-c", _SOLVE_ELSEWHERE], env=env, text=True,
-                         capture_output=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    caught, held = json.loads(out.stdout.strip().splitlines()[-1])
-    assert abs(caught - result.report[0]["met"]) <= 1
-    assert abs(held - result.holdout_report[0]["met"]) <= 1
 
 
 # --- the slide ----------------------------------------------------------------------------
