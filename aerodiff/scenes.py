@@ -460,8 +460,8 @@ another draw or another CPU's rounding moves a little is still caught."""
 
 LEAF_ENSEMBLE = 1
 """Further draws of the leaves (seeds ``seed + 2``, ...) that the cyclone bin's leaf problem
-is solved over: the loss of twice as many tumbling leaves is half as noisy, and the design
-is not fitted to one draw's chance flights."""
+is solved over: the loss of twice as many tumbling leaves is less noisy (by about
+1/sqrt(2)), and the design is not fitted to one draw's chance flights."""
 
 LEAF_ENTRY_PENALTY = 2.0
 """The cyclone bin's :class:`Capture` ``entry_penalty`` for six-triangle leaves (solved with
