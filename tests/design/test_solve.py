@@ -56,7 +56,7 @@ def test_history_and_stats(wind_solve):
         assert key in result.stats
     assert result.stats["free_values"] == 3
     assert result.stats["goal_fraction"] == {"required": 1.0, "before": 0.0, "after": 1.0,
-                                             "held_out": None}
+                                             "held_out": None, "ensemble": []}
 
 
 def test_the_best_design_is_ranked_by_the_goals_then_by_the_loss():
