@@ -525,7 +525,8 @@ class Capture(AbstractTarget):
     its nearest segment, just outside the rim, makes it look nearly captured). On the
     cyclone bin a shadow-gradient solve of tumbling leaves without it lowered the loss from
     62 to 6 while the leaves caught fell from 64 to 55 (a prototype solve from the particle
-    design); with 2.0 the built-in leaf problem reaches 98%. It hurt the exact-gradient
+    design); the built-in leaf problem uses 2.0 (its figures over instruction sets and seeds:
+    ``benchmarks/README.md``, "Robustness"). It hurt the exact-gradient
     solve of particles (96% -> 45%), which the bin's wall targets serve better; see
     ``docs/architecture.md``.
 
