@@ -1,6 +1,6 @@
 """aerodiff: differentiable Animation Aerodynamics (Wejchert & Haumann, SIGGRAPH 1991)."""
 
-import importlib.metadata
+import importlib.metadata as _metadata
 
 from .body import AbstractBody as AbstractBody
 from .body import Ground as Ground
@@ -43,8 +43,8 @@ from .sim import Trajectory as Trajectory
 from .sim import simulate as simulate
 
 try:
-    __version__ = importlib.metadata.version("aerodiff")
-except importlib.metadata.PackageNotFoundError:  # running from a source tree
+    __version__ = _metadata.version("aerodiff")
+except _metadata.PackageNotFoundError:  # running from a source tree
     __version__ = "0+unknown"
 
 from . import export as export
