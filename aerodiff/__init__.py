@@ -1,7 +1,10 @@
 """aerodiff: differentiable Animation Aerodynamics (Wejchert & Haumann, SIGGRAPH 1991)."""
 
-import importlib.metadata as _metadata
-
+from . import export as export
+from . import io as io
+from . import plot as plot
+from . import scenes as scenes
+from ._version import __version__ as __version__
 from .body import AbstractBody as AbstractBody
 from .body import Ground as Ground
 from .body import Leaves as Leaves
@@ -41,13 +44,3 @@ from .sim import BodyTrajectory as BodyTrajectory
 from .sim import SimulationError as SimulationError
 from .sim import Trajectory as Trajectory
 from .sim import simulate as simulate
-
-try:
-    __version__ = _metadata.version("aerodiff")
-except _metadata.PackageNotFoundError:  # running from a source tree
-    __version__ = "0+unknown"
-
-from . import export as export
-from . import io as io
-from . import plot as plot
-from . import scenes as scenes

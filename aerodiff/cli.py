@@ -31,6 +31,7 @@ import numpy as np
 
 from . import scenes
 from ._output import say
+from ._version import __version__
 
 # The scene `aerodiff demo` runs without a NAME: the paper's garbage bin, solved (inverse
 # design). Scenes that are design problems are solved by `demo`; `--forward` only simulates.
@@ -72,7 +73,6 @@ def _takes_body(name: str) -> bool:
 
 
 def _parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
-    from . import __version__
 
     parser = argparse.ArgumentParser(
         prog="aerodiff",
@@ -151,7 +151,6 @@ def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool
     ``./aerodiff-out/NAME``). ``body``: ``"leaves"`` or ``"particles"`` for the scenes
     that have both (None: the scene's default). Returns 0 on success, 1 if the run turned
     non-finite (the files are written either way)."""
-    from . import __version__
     from .sim import RESULTS, simulate
 
     out = Path("aerodiff-out") / name if out is None else Path(out)
@@ -226,7 +225,6 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     for :func:`demo`. Returns the exit status of ``aerodiff solve``: 0 when the design meets
     its goals (the problem's goal fraction of the bodies), :data:`EXIT_NOT_SOLVED` when not
     (the files are written all the same)."""
-    from . import __version__
     from .design.solve import solve as solve_design
 
     out = Path("aerodiff-out") / name if out is None else Path(out)
@@ -338,7 +336,7 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
         (3) when not; 2 for a bad scene file or a design that cannot be simulated (nothing
         written).
     """
-    from . import __version__, io
+    from . import io
     from .sim import SimulationError
 
     scene_file = Path(scene_file)

@@ -7,45 +7,13 @@ finite everywhere (no square root of zero is differentiated).
 
 from __future__ import annotations
 
-import functools
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ._checks import as_float_array, check_nonzero_vectors, check_positive
-
-
-def _pointwise(method):
-    """Evaluate ``method(self, x)`` for one point x (3,) and map it over x of shape (..., 3).
-
-    Keeps the formulas free of implicit rank broadcasting ((..., 3) against (3,)).
-    """
-
-    @functools.wraps(method)
-    def wrapper(self, x):
-        return jnp.vectorize(functools.partial(method, self), signature="(3)->()")(
-            jnp.asarray(x))
-
-    return wrapper
-
-
-def _safe_norm(v, axis=-1, keepdims=False):
-    n2 = jnp.sum(v * v, axis=axis, keepdims=keepdims)
-    pos = n2 > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
-
-
-def _unit(v):
-    return v / _safe_norm(v, keepdims=True)
-
-
-def perpendicular_frame(a):
-    """Unit vectors (e1, e2) with (e1, e2, a) right-handed, for a unit vector ``a`` (3,)."""
-    ref = jnp.where(jnp.abs(a[0]) < 0.9, jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0]))
-    e1 = _unit(ref - jnp.sum(ref * a) * a)
-    return e1, jnp.cross(a, e1)
+from ._numerics import perpendicular_frame, pointwise, safe_norm, unit
 
 
 class AbstractRegion(eqx.Module):
@@ -75,9 +43,9 @@ class Point(AbstractRegion):
         self.tolerance = as_float_array("Point.tolerance", tolerance, ())
         check_positive("Point.tolerance", self.tolerance)
 
-    @_pointwise
+    @pointwise
     def signed_distance(self, x):
-        return _safe_norm(jnp.asarray(x) - self.centre) - self.tolerance
+        return safe_norm(jnp.asarray(x) - self.centre) - self.tolerance
 
     def sample(self, key, n):
         return Sphere(self.centre, self.tolerance).sample(key, n)
@@ -94,13 +62,13 @@ class Sphere(AbstractRegion):
         self.radius = as_float_array("Sphere.radius", radius, ())
         check_positive("Sphere.radius", self.radius)
 
-    @_pointwise
+    @pointwise
     def signed_distance(self, x):
-        return _safe_norm(jnp.asarray(x) - self.centre) - self.radius
+        return safe_norm(jnp.asarray(x) - self.centre) - self.radius
 
     def sample(self, key, n):
         k1, k2 = jax.random.split(key)
-        d = _unit(jax.random.normal(k1, (n, 3)))
+        d = unit(jax.random.normal(k1, (n, 3)))
         r = self.radius * jax.random.uniform(k2, (n, 1)) ** (1.0 / 3.0)
         return self.centre[None, :] + r * d
 
@@ -116,11 +84,11 @@ class Box(AbstractRegion):
         self.hi = as_float_array("Box.hi", hi, (3,))
         check_positive("Box.hi - Box.lo (size)", self.hi - self.lo, allow_zero=True)
 
-    @_pointwise
+    @pointwise
     def signed_distance(self, x):
         centre, half = 0.5 * (self.lo + self.hi), 0.5 * (self.hi - self.lo)
         q = jnp.abs(jnp.asarray(x) - centre) - half
-        outside = _safe_norm(jnp.maximum(q, 0.0))
+        outside = safe_norm(jnp.maximum(q, 0.0))
         inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
         return outside + inside
 
@@ -146,20 +114,20 @@ class Cylinder(AbstractRegion):
         check_nonzero_vectors("Cylinder.axis", self.axis)
         check_positive("Cylinder.radius", self.radius)
 
-    @_pointwise
+    @pointwise
     def signed_distance(self, x):
-        length = _safe_norm(self.axis)
+        length = safe_norm(self.axis)
         a = self.axis / length
         d = jnp.asarray(x) - self.centre
         s = jnp.sum(d * a, -1)
-        radial = _safe_norm(d - s[..., None] * a) - self.radius
+        radial = safe_norm(d - s[..., None] * a) - self.radius
         axial = jnp.abs(s - 0.5 * length) - 0.5 * length
         q = jnp.stack([radial, axial], -1)
-        return _safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, -1), 0.0)
+        return safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, -1), 0.0)
 
     def sample(self, key, n):
         k1, k2, k3 = jax.random.split(key, 3)
-        e1, e2 = perpendicular_frame(_unit(self.axis))
+        e1, e2 = perpendicular_frame(unit(self.axis))
         r = self.radius * jnp.sqrt(jax.random.uniform(k1, (n, 1)))
         th = 2 * jnp.pi * jax.random.uniform(k2, (n, 1))
         s = jax.random.uniform(k3, (n, 1))
@@ -182,25 +150,25 @@ class Disk(AbstractRegion):
         self.centre = as_float_array("Disk.centre", centre, (3,))
         normal = as_float_array("Disk.normal", normal, (3,))
         check_nonzero_vectors("Disk.normal", normal)
-        self.normal = _unit(normal)
+        self.normal = unit(normal)
         self.radius = as_float_array("Disk.radius", radius, ())
         check_positive("Disk.radius", self.radius)
 
-    @_pointwise
+    @pointwise
     def height(self, x):
         """Signed height above the disk's plane along the normal, m."""
         return jnp.sum((jnp.asarray(x) - self.centre) * self.normal, -1)
 
-    @_pointwise
+    @pointwise
     def radial_distance(self, x):
         """Distance from the disk's axis, m."""
         d = jnp.asarray(x) - self.centre
-        return _safe_norm(d - self.height(x)[..., None] * self.normal)
+        return safe_norm(d - self.height(x)[..., None] * self.normal)
 
-    @_pointwise
+    @pointwise
     def signed_distance(self, x):
         q = jnp.stack([self.radial_distance(x) - self.radius, jnp.abs(self.height(x))], -1)
-        return _safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, -1), 0.0)
+        return safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, -1), 0.0)
 
     def sample(self, key, n):
         k1, k2 = jax.random.split(key)

@@ -105,10 +105,10 @@ from .flow.primitives import (
     SpiralVortex,
     Uniform,
 )
-from .flow.tracks import Track
 from .flow.window import Window
 from .geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
 from .scene import Scene
+from .tracks import Track
 
 __all__ = ["Problem", "SceneFileError", "SolveSettings", "dumps", "from_spec", "load",
            "loads", "save", "to_spec", "with_solution"]

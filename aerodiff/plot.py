@@ -28,9 +28,10 @@ import numpy as np
 
 from .body.contact import Ground
 from .body.leaves import Leaves, leaf_template
-from .design.targets import AbstractTarget, Avoid, Capture, Keyframe, Path, _path_at
+from .design.targets import AbstractTarget, Avoid, Capture, Keyframe, Path
 from .flow.field import Flow
 from .flow.primitives import (
+    AbstractLinePrimitive,
     AbstractPrimitive,
     LineDoublet,
     LineSource,
@@ -39,12 +40,10 @@ from .flow.primitives import (
     PointSource,
     SpiralVortex,
     Uniform,
-    _frame,
-    _LineGroup,
 )
-from .flow.tracks import evaluate
 from .geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere, perpendicular_frame
 from .sim import Trajectory
+from .tracks import evaluate
 
 _PROJECTIONS = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2), "3d": (0, 1, 2)}
 _LABELS = ("x (m)", "y (m)", "z (m)")
@@ -351,8 +350,7 @@ def _draw_path(ax, path: Path, projection, gid, color, labels):
     times = np.asarray(path.times, float)
     points = np.asarray(path.points, float)
     dense_t = np.linspace(times[0], times[-1], 30 * len(times))
-    curve = np.asarray(_path_at(jnp.asarray(times), jnp.asarray(points), jnp.asarray(dense_t),
-                                path.spline))
+    curve = np.asarray(path.at(dense_t))
     idx = list(_PROJECTIONS[projection])
     ax.plot(*(curve[:, k] for k in idx), color=color, lw=1.3, ls="--", gid=gid, zorder=3)
     ax.plot(*(points[:, k] for k in idx), "o", color=color, ms=5, gid=gid, zorder=4)
@@ -412,8 +410,8 @@ def _primitive_points(flow: Flow, base, e1, e2, t):
     n = np.cross(e1, e2)
     out = []
     for name, g in flow.groups.items():
-        if isinstance(g, _LineGroup):
-            c, a, _ = (np.asarray(v, float) for v in g._geometry(t))
+        if isinstance(g, AbstractLinePrimitive):
+            c, a, _ = (np.asarray(v, float) for v in g.line_geometry(t))
             for k in range(c.shape[0]):
                 an = a[k] @ n
                 p = c[k] + ((base - c[k]) @ n) / an * a[k] if abs(an) > 0.3 else c[k]
@@ -454,9 +452,9 @@ def _psi_applies(flow: Flow, n, t) -> bool:
             return False
         if isinstance(g, Uniform):
             continue
-        if not isinstance(g, _LineGroup):
+        if not isinstance(g, AbstractLinePrimitive):
             return False
-        a = np.asarray(g._geometry(t)[1], float)
+        a = np.asarray(g.line_geometry(t)[1], float)
         axis0 = a[0] if axis0 is None else axis0
         if not (np.all(np.abs(a @ n) > 1 - 1e-6) and np.all(a @ axis0 > 1 - 1e-6)):
             return False
@@ -469,7 +467,7 @@ def _line_sources(flow: Flow, t):
     cs, axes, fluxes = [], [], []
     for g in flow.groups.values():
         if isinstance(g, LineSource | SpiralVortex):
-            c, a, _ = g._geometry(t)
+            c, a, _ = g.line_geometry(t)
             q = g.strength if isinstance(g, LineSource) else g.source_strength
             cs.append(np.asarray(c, float))
             axes.append(np.asarray(a, float))
@@ -539,7 +537,7 @@ def _velocity_grid(flow64, x, t):
     return flow64.velocity(x, t)
 
 
-_jit_frame = jax.jit(_frame)
+_jit_frame = jax.jit(perpendicular_frame)
 
 
 @eqx.filter_jit
@@ -905,7 +903,7 @@ def _draw_glyphs(ax, flow: Flow, s: _Slice, size: float, labels: bool):
             _source_glyph(ax, uv, r, base_kind == "source", colour, gid, dashed)
         elif base_kind in ("vortex", "spiral"):
             b = float(np.asarray(evaluate(g.strength, s.t))[k])
-            axis = np.asarray(g._geometry(s.t)[1], float)[k]
+            axis = np.asarray(g.line_geometry(s.t)[1], float)[k]
             turn = b * (axis @ s.n)  # > 0: counter-clockwise as seen in the picture
             sign = None
             if base_kind == "spiral":

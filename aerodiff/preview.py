@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
+from ._tracing import traced
 from .design.free import _get, free
 from .scene import Scene
 from .scenes import stable_substeps
@@ -31,7 +32,6 @@ from .sim import simulate
 _INDEX = re.compile(r"^(?P<name>[^\[\]]+)(\[(?P<index>[0-9, ]+)\])?$")
 
 # Incremented when the preview's simulation is traced (tests check that update() does not).
-_TRACES = {"count": 0}
 
 
 def _parse(name: str) -> tuple[str, tuple[int, ...] | None]:
@@ -62,7 +62,7 @@ def _flow_lines(scene: Scene, paths, indices, values, base, e1, e2, seeds, exten
     Returns (points (S, 2 steps + 1, 2) in plane coordinates, NaN once a line leaves
     ``extent``, and the speed |v| (m/s) at each point).
     """
-    _TRACES["count"] += 1
+    traced("preview.streamlines")
     flow = _set(scene, paths, indices, values).flow
     t = jnp.zeros((), base.dtype)
 
@@ -99,7 +99,7 @@ def _flow_lines(scene: Scene, paths, indices, values, base, e1, e2, seeds, exten
 @eqx.filter_jit
 def _simulate_paths(scene: Scene, paths, indices, values, group: str, t1: float, dt: float,
                     save_every: int, substeps: int):
-    _TRACES["count"] += 1
+    traced("preview.simulate")
     traj = simulate(_set(scene, paths, indices, values), t1, dt, save_every=save_every,
                     substeps=substeps, checkpoint="none", check_stability=False, throw=False)
     return traj[group].centroids, jnp.all(traj.finite)
@@ -312,7 +312,7 @@ class Preview:
             base_kind = kind.removeprefix("point-")
             if base_kind in ("vortex", "spiral"):
                 b = float(np.asarray(plot.evaluate(g.strength, 0.0))[k])
-                axis = np.asarray(g._geometry(0.0)[1], float)[k]
+                axis = np.asarray(g.line_geometry(0.0)[1], float)[k]
                 marker = (r"$\circlearrowleft$" if b * (axis @ self._n) >= 0
                           else r"$\circlearrowright$")
             else:

@@ -40,11 +40,11 @@ from .design.free import FreeParameters, free
 from .design.targets import AbstractTarget, Avoid, Capture, Keyframe, Path
 from .flow.field import Flow
 from .flow.primitives import LineSource, LineVortex, PointSource, SpiralVortex, Uniform
-from .flow.tracks import Track
 from .flow.window import Window
 from .geometry import AbstractRegion, Box, Disk, Sphere
 from .scene import Scene
 from .sim import max_stable_dt, stability_rates
+from .tracks import Track
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,6 +24,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from ._checks import is_concrete, positive_number
+from ._tracing import traced
 from .body.base import StabilityRates
 from .scene import Scene
 
@@ -126,9 +127,6 @@ def _frames(frame, carry, n: int, block: int | None):
     return carry, outs
 
 
-_TRACES = {"count": 0}  # incremented when the simulator is traced (tests check no retrace)
-
-
 def _state_finite(state) -> Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(state)]))
 
@@ -167,7 +165,7 @@ def _as_one_vector(tree):
 
 @eqx.filter_jit
 def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint: str):
-    _TRACES["count"] += 1
+    traced("simulate")
     flat_params, rebuild = _as_one_vector((scene.flow, scene.ground, scene.gravity))
 
     def step(carry):

@@ -16,7 +16,7 @@ TOP_LEVEL = [
     'Outcome', 'Particles', 'Path', 'Point', 'PointDoublet', 'PointSource', 'RESULTS', 'Scene',
     'SimulationError', 'Sphere', 'SpiralVortex', 'Track', 'Trajectory', 'Uniform', 'Window',
     'body', 'design', 'export', 'flow', 'free', 'geometry', 'io', 'leaf_template', 'plot',
-    'report', 'scene', 'scenes', 'sim', 'simulate', 'solve',
+    'report', 'scene', 'scenes', 'sim', 'simulate', 'solve', 'tracks',
 ]
 
 SIGNATURES = {

@@ -7,11 +7,16 @@ import pytest
 
 import aerodiff as ad
 from aerodiff import preview
+from aerodiff._tracing import TRACES
 
 matplotlib.use("Agg")
 
 T1, DT = 0.5, 1 / 50
 WIND = 2.0
+
+
+def _preview_traces():
+    return TRACES["preview.streamlines"] + TRACES["preview.simulate"]
 
 
 def _scene():
@@ -56,12 +61,12 @@ def test_update_redraws_without_retrace_and_matches_simulate(pv):
     p, scene, _ = pv
     before = _line_xy(p).copy()
     flow_artists = len(p.ax_flow.collections)
-    traces = preview._TRACES["count"]
-    sim_traces = ad.sim._TRACES["count"]
+    traces = _preview_traces()
+    sim_traces = TRACES["simulate"]
     p.update(**{"flow.swirl.strength": 2.5, "flow.wind.velocity[0]": 3.0})
     p.update(**{"flow.swirl.strength": -1.5})
-    assert preview._TRACES["count"] == traces, "update() recompiled the simulation"
-    assert ad.sim._TRACES["count"] == sim_traces
+    assert _preview_traces() == traces, "update() recompiled the simulation"
+    assert TRACES["simulate"] == sim_traces
     after = _line_xy(p)
     assert np.abs(after - before).max() > 0.05
 
@@ -102,11 +107,11 @@ def test_widget_has_a_slider_per_parameter(pv):
     box = p.widget()
     sliders = box.children[:-1]
     assert [s.description for s in sliders] == list(p.names)
-    traces = preview._TRACES["count"]
+    traces = _preview_traces()
     before = _line_xy(p).copy()
     sliders[1].value = 1.0  # the wind slider drives update()
     assert p.values["flow.wind.velocity[0]"] == pytest.approx(1.0)
-    assert preview._TRACES["count"] == traces
+    assert _preview_traces() == traces
     assert np.abs(_line_xy(p) - before).max() > 0.05
 
 

@@ -12,6 +12,7 @@ import pytest
 
 import aerodiff as ad
 from aerodiff import sim
+from aerodiff._tracing import TRACES
 
 X0 = np.array([[0.3, 0.0, 0.1], [0.0, -0.4, 0.2], [-0.2, 0.2, 0.05], [0.5, 0.5, 0.3]])
 REGION = ad.Box(lo=[-0.5, -0.5, 0.3], hi=[0.5, 0.5, 0.5])
@@ -33,7 +34,7 @@ def test_new_values_do_not_retrace():
     leaves = ad.Leaves.random(2, jax.random.key(0), REGION)
     scene = ad.Scene(_flow(), {"dust": _dust(), "leaves": leaves}, ground=ad.Ground())
     first = ad.simulate(scene, t1=0.1, dt=0.004, save_every=5)
-    count = sim._TRACES["count"]
+    count = TRACES["simulate"]
     heavier = eqx.tree_at(lambda s: s.bodies["leaves"].masses, scene, leaves.masses * 1.5)
     changed = eqx.tree_at(lambda s: s.flow.groups["cyclone"].strength, heavier,
                           jnp.array([-3.0]))
@@ -42,7 +43,7 @@ def test_new_values_do_not_retrace():
                        {"dust": _dust(drag=3e-3), "leaves": ad.Leaves.random(
                            2, jax.random.key(1), REGION)}, ground=ad.Ground(friction=0.3))
     ad.simulate(rebuilt, t1=0.1, dt=0.004, save_every=5)
-    assert sim._TRACES["count"] == count
+    assert TRACES["simulate"] == count
     # the new values took effect
     assert not np.allclose(first["dust"].positions[-1], second["dust"].positions[-1])
     assert not np.allclose(first["leaves"].centroids[-1], second["leaves"].centroids[-1])

@@ -28,6 +28,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._checks import as_float_array, check_positive, is_concrete
+from .._numerics import safe_norm
 from .base import AbstractBody, StabilityRates, from_component_major, to_component_major
 
 NormalForce = Literal["paper", "plate"]
@@ -41,13 +42,6 @@ def _per_leaf(name, value, shape):
         raise ValueError(
             f"{name} must be a number or broadcast to shape {shape}, got {tuple(arr.shape)}"
         ) from None
-
-
-def _norm(c):
-    """Length of component-major vectors (3, ...), with a finite gradient at zero."""
-    n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
-    pos = n2 > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
 
 
 def _cross(a, b):
@@ -301,19 +295,19 @@ class Leaves(AbstractBody):
         tri = np.asarray(self.triangles)  # (T, 3)
         xi, xj, xk = (x[:, :, tri[:, c]] for c in range(3))  # (3, L, T)
         n_raw = _cross(xj - xi, xk - xi)
-        twice_area = _norm(n_raw)  # (L, T)
+        twice_area = safe_norm(n_raw, axis=0)  # (L, T)
         normal = n_raw / jnp.maximum(twice_area, 1e-12)[None]
         area = 0.5 * twice_area
         v_rel = (vf[:, :, tri].sum(-1) - v[:, :, tri].sum(-1)) / 3.0  # (3, L, T)
         vn_scalar = jnp.sum(v_rel * normal, 0)
         v_n = vn_scalar[None] * normal
         v_t = v_rel - v_n
-        speed = _norm(v_rel) if self.normal_force == "paper" else jnp.abs(vn_scalar)
+        speed = safe_norm(v_rel, axis=0) if self.normal_force == "paper" else jnp.abs(vn_scalar)
         f_tri = ((area * self.normal_drag[:, None] * speed / 3.0)[None] * v_n
                  + (area * self.tangential_drag[:, None] / 3.0)[None] * v_t)
         spr = np.asarray(self.springs)  # (S, 2)
         d = x[:, :, spr[:, 1]] - x[:, :, spr[:, 0]]  # (3, L, S)
-        length = _norm(d)
+        length = safe_norm(d, axis=0)
         unit = d / jnp.maximum(length, 1e-12)[None]
         closing = jnp.sum((v[:, :, spr[:, 1]] - v[:, :, spr[:, 0]]) * unit, 0)
         f_spr = (self.stiffness * (length - self.rest_lengths)

@@ -55,8 +55,8 @@ import numpy as np
 from jaxtyping import Array, Float, PyTree
 
 from ..flow.field import Flow
-from ..flow.tracks import Track
 from ..scene import Scene
+from ..tracks import Track
 
 # Fields that hold 3-vectors: one scale per parameter (its largest norm), not per element.
 VECTOR_FIELDS = frozenset({

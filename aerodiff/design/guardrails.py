@@ -52,9 +52,9 @@ import numpy as np
 
 from ..body.leaves import Leaves
 from ..body.particles import Particles
-from ..flow.tracks import Track
 from ..geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
 from ..scene import Scene
+from ..tracks import Track
 from .free import FreeParameters
 from .targets import AbstractTarget, Avoid, Capture, Keyframe, Path
 

@@ -31,8 +31,10 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
 from .._checks import as_float_array, is_concrete
+from .._numerics import safe_norm
 from ..geometry import AbstractRegion, Box, Disk
 from ..sim import Trajectory
+from ..tracks import catmull_rom, interpolate
 
 HINGE_WIDTH = 0.005
 """m: the width over which :func:`smooth_hinge` rounds the corner of max(s, 0)."""
@@ -55,49 +57,6 @@ def goal_hinge(s: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
     solver that drives it to zero leaves the bodies inside, not on the boundary (where a
     hinge with a flat corner would park them, unmet, and converge slowly)."""
     return smooth_hinge(jnp.asarray(s) + HINGE_WIDTH)
-
-
-def _norm(v: Array) -> Array:
-    """|v| over the last axis with a finite gradient at v = 0 (where it is 0)."""
-    n2 = jnp.sum(v * v, axis=-1)
-    pos = n2 > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
-
-
-def _at_times(times: Array, x: Array, t) -> Array:
-    """Frames ``x`` (F, ...) interpolated linearly at times ``t`` (any shape) -> t.shape + ...;
-    held constant before the first and after the last frame."""
-    t = jnp.asarray(t, times.dtype)
-    if times.shape[0] == 1:
-        return jnp.broadcast_to(x[0], t.shape + x.shape[1:])
-    i = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
-    t0, t1 = times[i], times[i + 1]
-    u = jnp.clip((t - t0) / (t1 - t0), 0.0, 1.0)
-    u = u.reshape(u.shape + (1,) * (x.ndim - 1))
-    return x[i] + u * (x[i + 1] - x[i])
-
-
-def _path_at(key_times: Array, points: Array, t: Array, spline: bool) -> Array:
-    """The animator's path at times ``t`` (F,) -> (F, 3): through ``points`` (P, 3) at
-    ``key_times`` (P,), piecewise linear or a C1 Catmull-Rom spline (cubic Hermite segments
-    whose tangent at a key point is the secant of its two neighbours, one-sided at the ends;
-    with two key points it is the straight line)."""
-    i = jnp.clip(jnp.searchsorted(key_times, t, side="right") - 1, 0, key_times.shape[0] - 2)
-    t0 = key_times[i]
-    h = key_times[i + 1] - t0
-    u = jnp.clip((t - t0) / h, 0.0, 1.0)[:, None]
-    p0, p1 = points[i], points[i + 1]
-    if not spline:
-        return p0 + u * (p1 - p0)
-    dt = jnp.diff(key_times)[:, None]
-    secant = jnp.diff(points, axis=0) / dt
-    inner = (points[2:] - points[:-2]) / (key_times[2:] - key_times[:-2])[:, None]
-    tangents = jnp.concatenate([secant[:1], inner, secant[-1:]], axis=0)
-    m0, m1 = tangents[i], tangents[i + 1]
-    hh = h[:, None]
-    u2, u3 = u * u, u * u * u
-    return ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * hh * m0
-            + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * hh * m1)
 
 
 def _segments_to(times: Array, x: Array, t_end: float | None):
@@ -354,7 +313,8 @@ class Keyframe(AbstractTarget):
             )
 
     def _distance(self, traj):
-        return self.region.signed_distance(_at_times(traj.times, self._centroids(traj), self.time))
+        x = interpolate(traj.times, self._centroids(traj), self.time)
+        return self.region.signed_distance(x)
 
     def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
         d = self._distance(traj)
@@ -445,14 +405,22 @@ class Path(AbstractTarget):
             for k, tk in enumerate(t):
                 self._span_error(f"times[{k}]", float(tk), t1)
 
+    def at(self, t: Float[ArrayLike, " F"]) -> Float[Array, "F 3"]:
+        """The animator's path (m) at times ``t`` (F,) in s: through ``points`` at ``times``,
+        straight or a Catmull-Rom spline; held at its ends outside them."""
+        t = jnp.asarray(t, self.times.dtype)
+        if self.spline:
+            return catmull_rom(self.times, self.points, t)
+        return interpolate(self.times, self.points, t)
+
     def _key_distances(self, traj):
-        x = _at_times(traj.times, self._centroids(traj), self.times)  # (P, B, 3)
-        return _norm(x - self.points[:, None, :])
+        x = interpolate(traj.times, self._centroids(traj), self.times)  # (P, B, 3)
+        return safe_norm(x - self.points[:, None, :])
 
     def residuals(self, traj: Trajectory) -> Float[Array, " R"]:
         c = self._centroids(traj)
-        on_path = _path_at(self.times, self.points, traj.times, self.spline)
-        d_frames = _norm(c - on_path[:, None, :])  # (F, B)
+        on_path = self.at(traj.times)
+        d_frames = safe_norm(c - on_path[:, None, :])  # (F, B)
         window = (traj.times >= self.times[0]) & (traj.times <= self.times[-1])
         scale = _frame_rms_scale(traj.times, window) * math.sqrt(self.points.shape[0])
         r_frames = scale[:, None] * goal_hinge(d_frames - self.tolerance)
@@ -579,7 +547,7 @@ class Capture(AbstractTarget):
     def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
         c = self._centroids(traj)
         if not isinstance(self.region, Disk):
-            x = _at_times(traj.times, c, self.by)
+            x = interpolate(traj.times, c, self.by)
             return self.weight * goal_hinge(self.region.signed_distance(x) + self.margin)
         a, b, valid = _segments_to(traj.times, c, self.by)
         disk = self._mouth(self.margin)
@@ -588,7 +556,7 @@ class Capture(AbstractTarget):
         # within the radius, its end on or behind the plane and its start in front of it.
         excess = jnp.stack([jnp.maximum(disk.radial_distance(p) - disk.radius, 0.0),
                             jnp.maximum(hb, 0.0)], -1)
-        gap = _norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)  # (S, B)
+        gap = safe_norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)  # (S, B)
         tau = self.softness
         # Segments after the deadline drop out; a finite stand-in keeps the gradient clean.
         keep = valid[:, None]
@@ -619,7 +587,7 @@ class Capture(AbstractTarget):
     def _met(self, traj: Trajectory, margin: float) -> Bool[Array, " B"]:
         c = self._centroids(traj)
         if not isinstance(self.region, Disk):
-            x = _at_times(traj.times, c, self.by)
+            x = interpolate(traj.times, c, self.by)
             return self.region.signed_distance(x) <= -margin if margin else \
                 self.region.contains(x)
         disk = self._mouth(margin)

@@ -1,6 +1,9 @@
 """The linear flow regime: analytic primitives, their sum, tracks and windows."""
 
+from ..tracks import Track as Track
 from .field import Flow as Flow
+from .primitives import AbstractField as AbstractField
+from .primitives import AbstractLinePrimitive as AbstractLinePrimitive
 from .primitives import AbstractPrimitive as AbstractPrimitive
 from .primitives import LineDoublet as LineDoublet
 from .primitives import LineSource as LineSource
@@ -9,5 +12,4 @@ from .primitives import PointDoublet as PointDoublet
 from .primitives import PointSource as PointSource
 from .primitives import SpiralVortex as SpiralVortex
 from .primitives import Uniform as Uniform
-from .tracks import Track as Track
 from .window import Window as Window

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import keyword
 
-import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .primitives import AbstractPrimitive, Components, Uniform, split
+from .primitives import AbstractField, AbstractLinePrimitive, AbstractPrimitive, Components, Uniform
 
 
-class Flow(eqx.Module):
+class Flow(AbstractField):
     """The sum of named groups of flow primitives: V = v_uniform + v_sink + v_source + ...
 
     Example::
@@ -57,19 +56,8 @@ class Flow(eqx.Module):
     def __iter__(self):
         return iter(self.groups)
 
-    def velocity_components(self, X: Components, t) -> Components:
-        """Velocity components at points given as components (X, Y, Z) of any shape."""
-        shape = jnp.shape(X[0])
-        return tuple(jnp.broadcast_to(c, shape) for c in self.velocity_terms(X, t))
-
     def velocity_terms(self, X: Components, t) -> Components:
-        """The velocity components, each of ``X[0]``'s shape or a scalar where it is the same
-        everywhere (uniform flow, the axial part of vertical lines).
-
-        The simulator uses these: a loop-invariant (N,) array made inside its scan (ones,
-        zeros, a broadcast wind) is hoisted out by reverse mode and read by every step of the
-        backward loop, which XLA:CPU runs measurably slower.
-        """
+        """The sum of the groups' velocity terms (see :meth:`AbstractField.velocity_terms`)."""
         acc = None
         for group in self.groups.values():
             v = group.velocity_terms(X, t)
@@ -78,12 +66,6 @@ class Flow(eqx.Module):
             zero = jnp.zeros((), jnp.result_type(X[0]))
             return zero, zero, zero
         return acc
-
-    def velocity(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
-        """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` in s."""
-        return jnp.stack(self.velocity_components(split(x), t), axis=-1)
-
-    __call__ = velocity
 
     def potential(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
         """Sum of the groups' potentials (m^2/s); refused if a group is windowed."""
@@ -102,8 +84,8 @@ class Flow(eqx.Module):
         """
         # the plane is the one normal to the line primitives' axis (z without any): the
         # uniform flow's stream function must use that axis too
-        lines = [g for g in self.groups.values() if hasattr(g, "axis")]
-        axis = lines[0]._geometry(t)[1][0] if lines else jnp.array([0.0, 0.0, 1.0])
+        lines = [g for g in self.groups.values() if isinstance(g, AbstractLinePrimitive)]
+        axis = lines[0].line_geometry(t)[1][0] if lines else jnp.array([0.0, 0.0, 1.0])
         total = jnp.zeros(jnp.shape(x)[:-1])
         for group in self.groups.values():
             if isinstance(group, Uniform):

@@ -2,7 +2,7 @@
 
 Each class holds a *group* of K primitives of one kind as arrays (struct of arrays), so a
 scene with a hundred vortices is one module. Every parameter is either a constant array or a
-:class:`~aerodiff.flow.tracks.Track` over time.
+:class:`~aerodiff.tracks.Track` over time.
 
 Conventions: positions in m, velocities in m/s, z up. Line primitives are infinite lines
 through ``centre`` along ``axis`` (the paper's cylindrical z); the field depends on the
@@ -17,7 +17,6 @@ into one loop and runs several times faster than an (N, K) broadcast.
 from __future__ import annotations
 
 import abc
-import functools
 import math
 
 import equinox as eqx
@@ -33,8 +32,9 @@ from .._checks import (
     check_same_size,
     is_concrete,
 )
+from .._numerics import perpendicular_frame, pointwise, unit
+from ..tracks import Track, as_param, evaluate, param_keyframe_values, param_shape
 from . import profiles as _profiles
-from .tracks import Track, as_param, evaluate, param_keyframe_values, param_shape
 from .window import Window
 
 Components = tuple[Array, Array, Array]
@@ -43,23 +43,6 @@ INV_4PI = 1.0 / (4.0 * math.pi)
 # Above this many primitives in one group the loop over them is rolled (lax.fori_loop):
 # unrolling keeps the fused loop fastest, rolling keeps compile time flat for large K.
 UNROLL_MAX = 32
-
-
-def _pointwise(method):
-    """Evaluate ``method(self, x, t, ...)`` for one point x (3,), mapped over x (..., 3).
-
-    The potentials and stream functions combine x with (K, 3) parameters; written for one
-    point they need no implicit rank broadcasting.
-    """
-
-    @functools.wraps(method)
-    def wrapper(self, x, t=0.0, **kwargs):
-        def one(xi):
-            return method(self, xi, t, **kwargs)
-
-        return jnp.vectorize(one, signature="(3)->()")(jnp.asarray(x))
-
-    return wrapper
 
 
 def split(x) -> Components:
@@ -84,22 +67,6 @@ def _sum_over(k_count: int, term, X: Components, width: int = 3) -> tuple[Array,
 
     zero = jnp.zeros_like(X[0])
     return jax.lax.fori_loop(0, k_count, body, (zero,) * width)
-
-
-def _unit(v):
-    """Normalise rows of (K, 3); constructors refuse zero vectors, the guard keeps grads finite."""
-    n2 = jnp.sum(v * v, axis=-1, keepdims=True)
-    return v * jax.lax.rsqrt(jnp.maximum(n2, 1e-30))
-
-
-def _frame(axis):
-    """Right-handed orthonormal (e1, e2) perpendicular to unit axes (K, 3)."""
-    ex = jnp.array([1.0, 0.0, 0.0], axis.dtype)
-    ey = jnp.array([0.0, 1.0, 0.0], axis.dtype)
-    ref = jnp.where(jnp.abs(axis[:, :1]) < 0.9, ex[None, :], ey[None, :])
-    e1 = _unit(ref - jnp.sum(ref * axis, -1, keepdims=True) * axis)
-    e2 = jnp.cross(axis, e1)
-    return e1, e2
 
 
 def _strength_param(name, value, k: int | None):
@@ -153,31 +120,51 @@ def _group_size(name: str, centre) -> int:
     return int(shape[0])
 
 
-class AbstractPrimitive(eqx.Module):
+class AbstractField(eqx.Module):
+    """A velocity field (m/s) of position and time: a primitive group or a whole :class:`Flow`.
+
+    Subclasses give :meth:`velocity_terms`; the rest follows from it.
+    """
+
+    @abc.abstractmethod
+    def velocity_terms(self, X: Components, t) -> Components:
+        """The velocity components at points given as components (X, Y, Z) of any shape,
+        each of ``X[0]``'s shape or a scalar where it is the same everywhere (uniform flow, the
+        axial part of vertical lines).
+
+        The simulator uses these: a loop-invariant (N,) array made inside its scan (ones,
+        zeros, a broadcast wind) is hoisted out by reverse mode and read by every step of the
+        backward loop, which XLA:CPU runs measurably slower.
+        """
+
+    def velocity_components(self, X: Components, t) -> Components:
+        """Velocity components (u, v, w), each of ``X[0]``'s shape, at points (X, Y, Z)."""
+        shape = jnp.shape(X[0])
+        return tuple(jnp.broadcast_to(c, shape) for c in self.velocity_terms(X, t))
+
+    def velocity(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
+        """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` (s)."""
+        return jnp.stack(self.velocity_components(split(x), t), axis=-1)
+
+    def __call__(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
+        """Same as :meth:`velocity`."""
+        return self.velocity(x, t)
+
+
+class AbstractPrimitive(AbstractField):
     """A group of flow primitives of one kind: a velocity field, called as ``group(x, t)``."""
 
     @abc.abstractmethod
     def _field(self, X: Components, t) -> Components:
         """The unwindowed field's components at points given as components (X, Y, Z)."""
 
-    def velocity_components(self, X: Components, t) -> Components:
-        """Velocity components (u, v, w) at points given as components (X, Y, Z)."""
-        shape = jnp.shape(X[0])
-        return tuple(jnp.broadcast_to(c, shape) for c in self.velocity_terms(X, t))
-
     def velocity_terms(self, X: Components, t) -> Components:
-        """As :meth:`velocity_components`, but a component that is the same everywhere may
-        be a scalar (see :meth:`aerodiff.Flow.velocity_terms`)."""
         v = self._field(X, t)
         window = getattr(self, "window", None)
         if window is None:
             return v
         w = window.weight(jnp.stack(X, axis=-1))
         return w * v[0], w * v[1], w * v[2]
-
-    def __call__(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
-        """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` (s)."""
-        return jnp.stack(self.velocity_components(split(x), t), axis=-1)
 
     @abc.abstractmethod
     def potential(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
@@ -251,11 +238,11 @@ class Uniform(AbstractPrimitive):
         # (see Flow.velocity_terms)
         return u[0], u[1], u[2]
 
-    @_pointwise
+    @pointwise
     def potential(self, x, t=0.0):
         return jnp.sum(jnp.asarray(x) * evaluate(self.velocity, t), axis=-1)
 
-    @_pointwise
+    @pointwise
     def stream_function(self, x, t=0.0, axis=(0.0, 0.0, 1.0)):
         """psi = (axis x U) . x: the in-plane part of U, for planes normal to ``axis``."""
         a = jnp.asarray(axis, jnp.result_type(float))
@@ -269,7 +256,7 @@ class Uniform(AbstractPrimitive):
         pass  # shape and finiteness are checked at construction; any value is valid
 
 
-class _LineGroup(AbstractPrimitive):
+class AbstractLinePrimitive(AbstractPrimitive):
     """Shared parts of primitives along lines (centre, axis, core)."""
 
     centre: Float[Array, "K 3"] | Track
@@ -319,11 +306,11 @@ class _LineGroup(AbstractPrimitive):
             return jnp.array([0.0, 0.0, 1.0], evaluate(self.centre, t).dtype)
         return evaluate(self.axis, t)
 
-    def _geometry(self, t):
+    def line_geometry(self, t):
         """Centres (K, 3), unit axes (K, 3) and core radii (K,) at time t."""
         c = evaluate(self.centre, t)
         a = self._axis_at(t)
-        a = _unit(jnp.broadcast_to(a, c.shape) if a.ndim == 1 else a)
+        a = unit(jnp.broadcast_to(a, c.shape) if a.ndim == 1 else a)
         return c, a, evaluate(self.core_radius, t)
 
     def _plane_sum(self, X, t, term) -> Components:
@@ -346,7 +333,7 @@ class _LineGroup(AbstractPrimitive):
             return big_u, big_w, jnp.zeros((), big_u.dtype)
         a = evaluate(self.axis, t)
         if self.shared_axis:
-            e1, e2 = _frame(_unit(a[None, :]))
+            e1, e2 = perpendicular_frame(unit(a[None, :]))
             e1, e2 = e1[0], e2[0]
             u = X[0] * e1[0] + X[1] * e1[1] + X[2] * e1[2]
             w = X[0] * e2[0] + X[1] * e2[1] + X[2] * e2[2]
@@ -367,7 +354,7 @@ class _LineGroup(AbstractPrimitive):
                 big_u, big_w = _sum_over(self.size, planar, X, width=2)
             return tuple(big_u * e1[j] + big_w * e2[j] for j in range(3))
 
-        e1, e2 = _frame(_unit(a))
+        e1, e2 = perpendicular_frame(unit(a))
 
         def spatial(k):
             dx, dy, dz = X[0] - c[k, 0], X[1] - c[k, 1], X[2] - c[k, 2]
@@ -380,7 +367,7 @@ class _LineGroup(AbstractPrimitive):
 
     def _local(self, x, t):
         """Per-primitive perpendicular offsets p (K, ..., 3), r2 and frames, for potentials."""
-        c, a, rc = self._geometry(t)
+        c, a, rc = self.line_geometry(t)
         x = jnp.asarray(x)[..., None, :]
         d = x - c
         p = d - jnp.sum(d * a, -1, keepdims=True) * a
@@ -412,7 +399,7 @@ def _line_log_potential(r2, rc, profile):
     return 0.5 * _safe_log_r2(r2)  # Lamb-Oseen: the singular ln r, valid outside the core
 
 
-class LineSource(_LineGroup):
+class LineSource(AbstractLinePrimitive):
     """Line sources (a > 0) and sinks (a < 0) along lines (eq 2): v_r = a / (2 pi r).
 
     Arguments:
@@ -442,17 +429,17 @@ class LineSource(_LineGroup):
 
         return self._plane_sum(X, t, term)
 
-    @_pointwise
+    @pointwise
     def potential(self, x, t=0.0):
         _, r2, _, rc = self._local(x, t)
         g = _line_log_potential(r2, rc, self.profile)
         return jnp.sum(evaluate(self.strength, t) * INV_2PI * g, axis=-1)
 
-    @_pointwise
+    @pointwise
     def stream_function(self, x, t=0.0):
         """psi = a theta / (2 pi) (exact outside the core); branch cut along -e1."""
         p, _, a, _ = self._local(x, t)
-        e1, e2 = _frame(a)
+        e1, e2 = perpendicular_frame(a)
         return jnp.sum(evaluate(self.strength, t) * INV_2PI * _angle(p, e1, e2), axis=-1)
 
     def speed_bound(self) -> float:
@@ -461,7 +448,7 @@ class LineSource(_LineGroup):
             INV_2PI * peak * 1.01)
 
 
-class LineVortex(_LineGroup):
+class LineVortex(AbstractLinePrimitive):
     """Line vortices (eq 3): v_theta = b / (2 pi r), right-handed about ``axis``.
 
     Arguments:
@@ -489,14 +476,14 @@ class LineVortex(_LineGroup):
 
         return self._plane_sum(X, t, term)
 
-    @_pointwise
+    @pointwise
     def potential(self, x, t=0.0):
         """phi = b theta / (2 pi): multivalued (cut along -e1), exact outside the core only."""
         p, _, a, _ = self._local(x, t)
-        e1, e2 = _frame(a)
+        e1, e2 = perpendicular_frame(a)
         return jnp.sum(evaluate(self.strength, t) * INV_2PI * _angle(p, e1, e2), axis=-1)
 
-    @_pointwise
+    @pointwise
     def stream_function(self, x, t=0.0):
         """psi = -b G(r) / (2 pi), the regularised -b ln r / (2 pi): valid everywhere."""
         _, r2, _, rc = self._local(x, t)
@@ -509,7 +496,7 @@ class LineVortex(_LineGroup):
             INV_2PI * peak * 1.01)
 
 
-class SpiralVortex(_LineGroup):
+class SpiralVortex(AbstractLinePrimitive):
     """Coincident line vortices and sources/sinks: the paper's cyclone in one primitive.
 
     The sum of a :class:`LineVortex` of circulation ``strength`` (b) and a
@@ -563,7 +550,7 @@ class SpiralVortex(_LineGroup):
         return vortex.speed_bound() + source.speed_bound()
 
 
-class LineDoublet(_LineGroup):
+class LineDoublet(AbstractLinePrimitive):
     """Line doublets: the flow around a circular cylinder when added to a uniform flow.
 
     phi = (m . p) h(r^2) / (2 pi) with p the offset perpendicular to the axis; singular
@@ -611,14 +598,14 @@ class LineDoublet(_LineGroup):
 
         return self._plane_sum(X, t, term)
 
-    @_pointwise
+    @pointwise
     def potential(self, x, t=0.0):
         p, r2, a, rc = self._local(x, t)
         h = _profiles.line_radial(r2, rc, self.profile)[0]
         m = self._moment(a, t)
         return jnp.sum(jnp.sum(p * m, -1) * h * INV_2PI, axis=-1)
 
-    @_pointwise
+    @pointwise
     def stream_function(self, x, t=0.0):
         """psi = -((m x p) . axis) / (2 pi r^2): exact outside the core."""
         p, r2, a, _ = self._local(x, t)
@@ -697,7 +684,7 @@ class PointSource(_PointGroup):
 
         return _sum_over(self.size, term, X)
 
-    @_pointwise
+    @pointwise
     def potential(self, x, t=0.0):
         c = evaluate(self.centre, t)
         rc = evaluate(self.core_radius, t)
@@ -768,7 +755,7 @@ class PointDoublet(_PointGroup):
 
         return _sum_over(self.size, term, X)
 
-    @_pointwise
+    @pointwise
     def potential(self, x, t=0.0):
         c = evaluate(self.centre, t)
         rc = evaluate(self.core_radius, t)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._checks import as_float_array, is_concrete
+from ._checks import as_float_array, is_concrete
 
 Interpolation = Literal["linear", "monotone"]
 
@@ -62,6 +62,8 @@ class Track(eqx.Module):
         return tuple(self.values.shape[1:])
 
     def __call__(self, t) -> Array:
+        if self.interpolation == "linear":
+            return interpolate(self.times, self.values, t)
         times, values = self.times, self.values
         if times.shape[0] == 1:
             return values[0]
@@ -70,17 +72,45 @@ class Track(eqx.Module):
         t0, t1 = times[i], times[i + 1]
         h = t1 - t0
         u = (t - t0) / h
-        y0, y1 = values[i], values[i + 1]
-        if self.interpolation == "linear":
-            return y0 + u * (y1 - y0)
         slopes = _fritsch_butland_slopes(times, values)
-        m0, m1 = slopes[i], slopes[i + 1]
-        u2, u3 = u * u, u * u * u
-        h00 = 2 * u3 - 3 * u2 + 1
-        h10 = u3 - 2 * u2 + u
-        h01 = -2 * u3 + 3 * u2
-        h11 = u3 - u2
-        return h00 * y0 + h10 * h * m0 + h01 * y1 + h11 * h * m1
+        return _hermite(u, h, values[i], values[i + 1], slopes[i], slopes[i + 1])
+
+
+def interpolate(times: Float[Array, " M"], values: Float[Array, "M ..."], t) -> Array:
+    """``values`` (M, ...) at keyframe ``times`` (M,), interpolated linearly at times ``t`` (any
+    shape) -> t.shape + values.shape[1:]; held constant before the first keyframe and after the
+    last. Tracks, targets (a trajectory's saved frames are keyframes), plots and exports all
+    interpolate through this."""
+    t = jnp.asarray(t, times.dtype)
+    if times.shape[0] == 1:
+        return jnp.broadcast_to(values[0], t.shape + values.shape[1:])
+    i = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
+    t0, t1 = times[i], times[i + 1]
+    u = jnp.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+    u = u.reshape(u.shape + (1,) * (values.ndim - 1))
+    return values[i] + u * (values[i + 1] - values[i])
+
+
+def catmull_rom(times: Float[Array, " P"], points: Float[Array, "P 3"], t) -> Array:
+    """The C1 Catmull-Rom spline through ``points`` (P, 3) at ``times`` (P,), at times ``t``
+    (F,) -> (F, 3): cubic Hermite segments whose tangent at a point is the secant of its two
+    neighbours, one-sided at the ends; with two points it is the straight line. Held constant
+    outside the times."""
+    i = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
+    t0 = times[i]
+    h = (times[i + 1] - t0)[:, None]
+    u = jnp.clip((t - t0)[:, None] / h, 0.0, 1.0)
+    secant = jnp.diff(points, axis=0) / jnp.diff(times)[:, None]
+    inner = (points[2:] - points[:-2]) / (times[2:] - times[:-2])[:, None]
+    tangents = jnp.concatenate([secant[:1], inner, secant[-1:]], axis=0)
+    return _hermite(u, h, points[i], points[i + 1], tangents[i], tangents[i + 1])
+
+
+def _hermite(u, h, y0, y1, m0, m1):
+    """The cubic Hermite segment from y0 to y1 with slopes m0, m1 over a step h, at u in [0, 1]."""
+    u2, u3 = u * u, u * u * u
+    return ((2 * u3 - 3 * u2 + 1) * y0 + (u3 - 2 * u2 + u) * h * m0
+            + (-2 * u3 + 3 * u2) * y1 + (u3 - u2) * h * m1)
 
 
 def _fritsch_butland_slopes(times, values):
