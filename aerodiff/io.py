@@ -646,7 +646,7 @@ def _ground(at: _Where, table) -> Ground:
 
 
 def _settings(at: _Where, table) -> SolveSettings:
-    from .design.solve import _SOLVERS  # the solver names solve() knows
+    from .design import SOLVERS
 
     if not isinstance(table, dict):
         raise SceneFileError(f"{at.source}: solve: expected a table [solve], got "
@@ -664,7 +664,7 @@ def _settings(at: _Where, table) -> SolveSettings:
         if k in v:
             out[k] = _integer(at, k, v[k], minimum=1)
     if "solver" in v:
-        out["solver"] = _string(at, "solver", v["solver"], sorted(_SOLVERS))
+        out["solver"] = _string(at, "solver", v["solver"], sorted(SOLVERS))
     if "jac" in v:
         out["jac"] = _string(at, "jac", v["jac"], ("auto", "fwd", "bwd"))
     if "gradients" in v:

@@ -24,7 +24,7 @@ import numpy as np
 from jaxtyping import Float
 
 from ._tracing import traced
-from .design.free import _get, free
+from .design.free import free, value_at
 from .scene import Scene
 from .scenes import stable_substeps
 from .sim import simulate
@@ -45,13 +45,13 @@ def _parse(name: str) -> tuple[str, tuple[int, ...] | None]:
 
 def _set(scene: Scene, paths, indices, values) -> Scene:
     """``scene`` with each parameter (or its indexed element) set to its slider value."""
-    old = tuple(_get(scene, p) for p in paths)
+    old = tuple(value_at(scene, p) for p in paths)
     new = []
     for o, idx, v in zip(old, indices, values, strict=True):
         v = jnp.asarray(v, o.dtype)
         new.append(jnp.full(jnp.shape(o), v, o.dtype) if idx is None else
                    jnp.asarray(o).at[idx].set(v))
-    return eqx.tree_at(lambda s: tuple(_get(s, p) for p in paths), scene, replace=tuple(new))
+    return eqx.tree_at(lambda s: tuple(value_at(s, p) for p in paths), scene, replace=tuple(new))
 
 
 @eqx.filter_jit
@@ -163,7 +163,7 @@ class Preview:
             if not lo < hi:
                 raise ValueError(f"Preview: {name}: the range must have lo < hi, "
                                  f"got {params[name]}")
-            current = np.asarray(_get(scene, path))
+            current = np.asarray(value_at(scene, path))
             v0 = float(current[idx] if idx is not None else current.ravel()[0])
             self.bounds[name] = (lo, hi)
             self.values[name] = float(np.clip(v0, lo, hi))

@@ -15,7 +15,7 @@ import pytest
 import aerodiff as ad
 from aerodiff import cli, scenes
 from aerodiff import io as scene_io
-from aerodiff.design.solve import Outcome
+from aerodiff.design import Outcome
 
 matplotlib.use("Agg")
 

@@ -16,7 +16,7 @@ from jax.flatten_util import ravel_pytree
 
 import aerodiff as ad
 from aerodiff import scenes, sim
-from aerodiff.design.solve import solve
+from aerodiff.design import solve
 from aerodiff.design.targets import Avoid, Capture, Keyframe, Path
 
 INV_2PI, INV_4PI = 1 / (2 * math.pi), 1 / (4 * math.pi)
@@ -45,7 +45,7 @@ _SOLVE_ELSEWHERE = """
 import json, warnings
 warnings.simplefilter("ignore")
 from aerodiff import scenes
-from aerodiff.design.solve import solve
+from aerodiff.design import solve
 p = scenes.problem("cyclone_bin", small=True, body="particles")
 r = solve(p.scene, p.targets, p.free, **p.solve_kwargs(), verbose=False)
 print(json.dumps([r.report[0]["met"], r.holdout_report[0]["met"]]))

@@ -13,7 +13,7 @@ import pytest
 
 import aerodiff as ad
 from aerodiff import io
-from aerodiff.design.free import FreeParameters
+from aerodiff.design import FreeParameters
 from aerodiff.design.targets import Avoid, Capture, Keyframe, Path
 
 # Every kind of table and value a scene file can hold (leaves small: Leaves.random compiles).

@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 
 import aerodiff as ad
 from aerodiff import plot
-from aerodiff.design.solve import Outcome
+from aerodiff.design import Outcome
 
 matplotlib.use("Agg")
 

@@ -3,6 +3,7 @@
 from .free import FreeParameters as FreeParameters
 from .free import free as free
 from .shadow import shadow_trajectory as shadow_trajectory
+from .solve import SOLVERS as SOLVERS
 from .solve import DesignResult as DesignResult
 from .solve import Outcome as Outcome
 from .solve import solve as solve

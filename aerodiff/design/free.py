@@ -71,7 +71,9 @@ SCALE_FLOOR = 1e-3
 Path = tuple[tuple[str, str], ...]  # (("attr", "flow"), ("attr", "groups"), ("key", "g"), ...)
 
 
-def _get(obj, path: Path):
+def value_at(obj, path: Path):
+    """The leaf of ``obj`` (a Scene) at a resolved ``path`` of ("attr", name) / ("key", name)
+    steps, as :func:`free` resolves dotted names (``eqx.tree_at`` getters use it)."""
     for kind, name in path:
         obj = getattr(obj, name) if kind == "attr" else obj[name]
     return obj
@@ -419,7 +421,7 @@ class FreeParameters(eqx.Module):
                 new.append(value)
 
         def where(s):
-            return tuple(_get(s, path) for path in paths)
+            return tuple(value_at(s, path) for path in paths)
 
         old = where(scene)
         for path, o, v in zip(paths, old, new, strict=True):
@@ -555,19 +557,19 @@ def free(
     for group in groups.values():
         head = group[0]
         head_path = leaves[canon[head]]
-        p0 = _get(scene, head_path)
+        p0 = value_at(scene, head_path)
         is_times = canon[head].endswith(".times") and isinstance(
-            _get(scene, head_path[:-1]), Track)
+            value_at(scene, head_path[:-1]), Track)
         for other in group[1:]:
             o_path = leaves[canon[other]]
-            o = _get(scene, o_path)
+            o = value_at(scene, o_path)
             if tuple(o.shape) != tuple(p0.shape):
                 raise ValueError(
                     f"free: tied parameters must have the same shape: {head} has "
                     f"{tuple(p0.shape)}, {other} has {tuple(o.shape)}"
                 )
             o_times = canon[other].endswith(".times") and isinstance(
-                _get(scene, o_path[:-1]), Track)
+                value_at(scene, o_path[:-1]), Track)
             if o_times != is_times:
                 raise ValueError(
                     f"free: {head} and {other} cannot be tied: keyframe times may only be "
@@ -579,7 +581,7 @@ def free(
                     f"{head}'s value {np.asarray(p0).tolist()}",
                     stacklevel=2,
                 )
-        in_track = len(head_path) > 1 and isinstance(_get(scene, head_path[:-1]), Track)
+        in_track = len(head_path) > 1 and isinstance(value_at(scene, head_path[:-1]), Track)
         field = head_path[-2][1] if in_track else head_path[-1][1]
         params.append(_reparam(head, field, p0, is_times, lookup(bounds, head),
                                lookup(scale, head)))

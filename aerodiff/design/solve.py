@@ -101,7 +101,8 @@ class DesignResult:
         return self.result.message
 
 
-_SOLVERS = {
+# the optimistix solvers solve() knows by name
+SOLVERS = {
     "levenberg_marquardt": lambda rtol, atol: optx.LevenbergMarquardt(rtol=rtol, atol=atol),
     "gauss_newton": lambda rtol, atol: optx.GaussNewton(rtol=rtol, atol=atol),
     "dogleg": lambda rtol, atol: optx.Dogleg(rtol=rtol, atol=atol),
@@ -121,10 +122,10 @@ NOISY_TRUST_REGION = {"low_cutoff": -1.0, "low_constant": 0.5}
 def _make_solver(solver, rtol, atol, noisy: bool = False):
     if isinstance(solver, str):
         try:
-            made = _SOLVERS[solver](rtol, atol)
+            made = SOLVERS[solver](rtol, atol)
         except KeyError:
             raise ValueError(
-                f"solve: unknown solver {solver!r}; choose one of {sorted(_SOLVERS)} "
+                f"solve: unknown solver {solver!r}; choose one of {sorted(SOLVERS)} "
                 "or pass an optimistix least-squares solver or minimiser"
             ) from None
         if noisy and isinstance(getattr(made, "search", None), optx.ClassicalTrustRegion):
