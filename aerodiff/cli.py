@@ -225,7 +225,7 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     for :func:`demo`. Returns the exit status of ``aerodiff solve``: 0 when the design meets
     its goals (the problem's goal fraction of the bodies), :data:`EXIT_NOT_SOLVED` when not
     (the files are written all the same)."""
-    from .design.solve import solve as solve_design
+    from .design import solve as solve_design
 
     out = Path("aerodiff-out") / name if out is None else Path(out)
     _say(f"aerodiff {__version__}: demo {name!r} (a design problem, solved): "

@@ -91,10 +91,16 @@ from .body.base import AbstractBody
 from .body.contact import Ground
 from .body.leaves import Leaves
 from .body.particles import Particles
-from .design.free import FreeParameters, free
-from .design.shadow import DEFAULT_SHADOW_RATE
-from .design.targets import AbstractTarget, Avoid, Capture, Keyframe
-from .design.targets import Path as PathTarget
+from .design import (
+    DEFAULT_SHADOW_RATE,
+    AbstractTarget,
+    Avoid,
+    Capture,
+    FreeParameters,
+    Keyframe,
+    free,
+)
+from .design import Path as PathTarget
 from .flow.field import Flow
 from .flow.primitives import (
     LineDoublet,
@@ -241,7 +247,7 @@ class Problem:
     def solve(self, **options):
         """:func:`~aerodiff.design.solve.solve` this problem; ``options`` override the
         ``[solve]`` settings (e.g. ``max_steps=5, verbose=False``). Returns a DesignResult."""
-        from .design.solve import solve
+        from .design import solve
 
         if not self.targets:
             raise SceneFileError(f"{self.source}: there are no [[targets]] to solve for")

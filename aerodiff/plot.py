@@ -28,7 +28,7 @@ import numpy as np
 
 from .body.contact import Ground
 from .body.leaves import Leaves, leaf_template
-from .design.targets import AbstractTarget, Avoid, Capture, Keyframe, Path
+from .design import AbstractTarget, Avoid, Capture, Keyframe, Path
 from .flow.field import Flow
 from .flow.primitives import (
     AbstractLinePrimitive,

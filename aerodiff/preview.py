@@ -24,7 +24,7 @@ import numpy as np
 from jaxtyping import Float
 
 from ._tracing import traced
-from .design.free import free, value_at
+from .design import free, value_at
 from .scene import Scene
 from .scenes import stable_substeps
 from .sim import simulate

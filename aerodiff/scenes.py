@@ -36,8 +36,7 @@ from .body.base import AbstractBody
 from .body.contact import Ground
 from .body.leaves import Leaves
 from .body.particles import Particles
-from .design.free import FreeParameters, free
-from .design.targets import AbstractTarget, Avoid, Capture, Keyframe, Path
+from .design import AbstractTarget, Avoid, Capture, FreeParameters, Keyframe, Path, free
 from .flow.field import Flow
 from .flow.primitives import LineSource, LineVortex, PointSource, SpiralVortex, Uniform
 from .flow.window import Window

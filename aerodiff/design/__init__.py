@@ -2,6 +2,8 @@
 
 from .free import FreeParameters as FreeParameters
 from .free import free as free
+from .free import value_at as value_at
+from .shadow import DEFAULT_SHADOW_RATE as DEFAULT_SHADOW_RATE
 from .shadow import shadow_trajectory as shadow_trajectory
 from .solve import SOLVERS as SOLVERS
 from .solve import DesignResult as DesignResult
