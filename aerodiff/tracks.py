@@ -84,9 +84,12 @@ def interpolate(times: Float[Array, " M"], values: Float[Array, "M ..."], t) -> 
     t = jnp.asarray(t, times.dtype)
     if times.shape[0] == 1:
         return jnp.broadcast_to(values[0], t.shape + values.shape[1:])
+    # t is clipped, not u: a clip's derivative is split at a tie, and a step landing exactly
+    # on a keyframe (u = 0) would halve the derivative with respect to the keyframe times
+    t = jnp.clip(t, times[0], times[-1])
     i = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
     t0, t1 = times[i], times[i + 1]
-    u = jnp.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+    u = (t - t0) / (t1 - t0)
     u = u.reshape(u.shape + (1,) * (values.ndim - 1))
     return values[i] + u * (values[i + 1] - values[i])
 
@@ -96,10 +99,11 @@ def catmull_rom(times: Float[Array, " P"], points: Float[Array, "P 3"], t) -> Ar
     (F,) -> (F, 3): cubic Hermite segments whose tangent at a point is the secant of its two
     neighbours, one-sided at the ends; with two points it is the straight line. Held constant
     outside the times."""
+    t = jnp.clip(t, times[0], times[-1])  # not u: see interpolate
     i = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
     t0 = times[i]
     h = (times[i + 1] - t0)[:, None]
-    u = jnp.clip((t - t0)[:, None] / h, 0.0, 1.0)
+    u = (t - t0)[:, None] / h
     secant = jnp.diff(points, axis=0) / jnp.diff(times)[:, None]
     inner = (points[2:] - points[:-2]) / (times[2:] - times[:-2])[:, None]
     tangents = jnp.concatenate([secant[:1], inner, secant[-1:]], axis=0)

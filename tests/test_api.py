@@ -21,237 +21,245 @@ TOP_LEVEL = [
 
 SIGNATURES = {
     'aerodiff.Avoid': (
-        "(bodies: 'str', region: 'AbstractRegion', *, indices: 'Sequence[int] | None' = None, "
-        "margin: 'float' = 0.0, weight: 'float' = 1.0, name: 'str | None' = None)"
+        "(bodies: 'str', region: 'AbstractRegion', *, indices: 'Sequence[int] |"
+        " None' = None, margin: 'float' = 0.0, weight: 'float' = 1.0, name: "
+        "'str | None' = None)"
     ),
-    'aerodiff.Box':
-        '(lo, hi)',
+    'aerodiff.Box': '(lo, hi)',
     'aerodiff.Capture': (
-        "(bodies: 'str', region: 'AbstractRegion', by: 'float', *, indices: 'Sequence[int] | "
-        "None' = None, weight: 'float' = 1.0, softness: 'float' = 0.01, entry_penalty: 'float' = "
-        "0.0, margin: 'float' = 0.0, name: 'str | None' = None)"
+        "(bodies: 'str', region: 'AbstractRegion', by: 'float', *, indices: "
+        "'Sequence[int] | None' = None, weight: 'float' = 1.0, softness: "
+        "'float' = 0.01, entry_penalty: 'float' = 0.0, margin: 'float' = 0.0, "
+        "name: 'str | None' = None)"
     ),
-    'aerodiff.Cylinder':
-        '(centre, axis, radius)',
-    'aerodiff.Disk':
-        '(centre, normal, radius)',
-    'aerodiff.Flow':
-        "(groups: 'dict[str, AbstractPrimitive] | None' = None, /, **named)",
+    'aerodiff.Cylinder': '(centre, axis, radius)',
+    'aerodiff.Disk': '(centre, normal, radius)',
+    'aerodiff.Flow': "(groups: 'dict[str, AbstractPrimitive] | None' = None, /, **named)",
     'aerodiff.Ground': (
-        '(height=0.0, stiffness=20000.0, damping=100.0, friction=0.5, softness=0.0005, '
-        'slip_speed=0.02)'
+        '(height=0.0, stiffness=20000.0, damping=100.0, friction=0.5, '
+        'softness=0.0005, slip_speed=0.02)'
     ),
     'aerodiff.Keyframe': (
-        "(bodies: 'str', time: 'float', region: 'AbstractRegion', *, indices: 'Sequence[int] | "
-        "None' = None, weight: 'float' = 1.0, name: 'str | None' = None)"
+        "(bodies: 'str', time: 'float', region: 'AbstractRegion', *, indices: "
+        "'Sequence[int] | None' = None, weight: 'float' = 1.0, name: 'str | "
+        "None' = None)"
     ),
     'aerodiff.Leaves': (
-        '(positions, triangles, masses, velocities=None, springs=None, rest_lengths=None, '
-        'stiffness=1.0, damping=0.001, normal_drag=1.5, tangential_drag=0.2, normal_force: '
-        "'NormalForce' = 'paper', axis_vertices=(1, 4))"
+        '(positions, triangles, masses, velocities=None, springs=None, '
+        'rest_lengths=None, stiffness=1.0, damping=0.001, normal_drag=1.5, '
+        "tangential_drag=0.2, normal_force: 'NormalForce' = 'paper', "
+        'axis_vertices=(1, 4))'
     ),
     'aerodiff.LineDoublet': (
-        "(centre, moment, axis=None, core_radius=0.05, profile='compact', window: 'Window | None'"
-        ' = None)'
-    ),
-    'aerodiff.LineSource': (
-        "(centre, strength, axis=None, core_radius=0.05, profile='compact', window: 'Window | "
-        "None' = None)"
-    ),
-    'aerodiff.LineVortex': (
-        "(centre, strength, axis=None, core_radius=0.05, profile='compact', window: 'Window | "
-        "None' = None)"
-    ),
-    'aerodiff.Particles':
-        '(positions, velocities=None, mass=0.001, drag=0.002)',
-    'aerodiff.Path': (
-        "(bodies: 'str', points, times, *, indices: 'Sequence[int] | None' = None, tolerance: "
-        "'float' = 0.25, spline: 'bool' = False, weight: 'float' = 1.0, name: 'str | None' = "
-        'None)'
-    ),
-    'aerodiff.Point':
-        '(centre, tolerance=0.05)',
-    'aerodiff.PointDoublet':
-        "(centre, moment, core_radius=0.05, profile='compact', window: 'Window | None' = None)",
-    'aerodiff.PointSource':
-        "(centre, strength, core_radius=0.05, profile='compact', window: 'Window | None' = None)",
-    'aerodiff.Scene': (
-        "(flow: 'Flow', bodies: 'dict[str, AbstractBody]', ground: 'Ground | None' = None, "
-        'gravity=(0.0, 0.0, -9.81))'
-    ),
-    'aerodiff.Sphere':
-        '(centre, radius)',
-    'aerodiff.SpiralVortex': (
-        "(centre, strength, source_strength, axis=None, core_radius=0.05, profile='compact', "
+        "(centre: 'Parameter', moment: 'Parameter', axis: 'Parameter | None' = "
+        "None, core_radius: 'Parameter' = 0.05, profile: 'str' = 'compact', "
         "window: 'Window | None' = None)"
     ),
-    'aerodiff.Track':
-        "(times, values, interpolation: 'Interpolation' = 'linear')",
-    'aerodiff.Uniform':
-        "(velocity, window: 'Window | None' = None)",
-    'aerodiff.Window':
-        "(region: 'AbstractRegion', falloff=0.5)",
-    'aerodiff.free': (
-        "(scene: 'Scene', *names: 'str', bounds: 'Mapping[str, tuple] | None' = None, ties: "
-        "'Sequence[Sequence[str]]' = (), scale: 'Mapping[str, object] | None' = None) -> "
-        "'FreeParameters'"
+    'aerodiff.LineSource': (
+        "(centre: 'Parameter', strength: 'Parameter', axis: 'Parameter | None' "
+        "= None, core_radius: 'Parameter' = 0.05, profile: 'str' = 'compact', "
+        "window: 'Window | None' = None)"
     ),
-    'aerodiff.leaf_template':
-        '(length=0.07, width=0.05, dome=0.003)',
-    'aerodiff.report':
-        "(targets: 'Sequence[AbstractTarget]', traj: 'Trajectory') -> 'list[dict]'",
+    'aerodiff.LineVortex': (
+        "(centre: 'Parameter', strength: 'Parameter', axis: 'Parameter | None' "
+        "= None, core_radius: 'Parameter' = 0.05, profile: 'str' = 'compact', "
+        "window: 'Window | None' = None)"
+    ),
+    'aerodiff.Particles': '(positions, velocities=None, mass=0.001, drag=0.002)',
+    'aerodiff.Path': (
+        "(bodies: 'str', points, times, *, indices: 'Sequence[int] | None' = "
+        "None, tolerance: 'float' = 0.25, spline: 'bool' = False, weight: "
+        "'float' = 1.0, name: 'str | None' = None)"
+    ),
+    'aerodiff.Point': '(centre, tolerance=0.05)',
+    'aerodiff.PointDoublet': (
+        "(centre: 'Parameter', moment: 'Parameter', core_radius: 'Parameter' = "
+        "0.05, profile: 'str' = 'compact', window: 'Window | None' = None)"
+    ),
+    'aerodiff.PointSource': (
+        "(centre: 'Parameter', strength: 'Parameter', core_radius: 'Parameter' "
+        "= 0.05, profile: 'str' = 'compact', window: 'Window | None' = None)"
+    ),
+    'aerodiff.Scene': (
+        "(flow: 'Flow', bodies: 'dict[str, AbstractBody]', ground: 'Ground | "
+        "None' = None, gravity=(0.0, 0.0, -9.81))"
+    ),
+    'aerodiff.Sphere': '(centre, radius)',
+    'aerodiff.SpiralVortex': (
+        "(centre: 'Parameter', strength: 'Parameter', source_strength: "
+        "'Parameter', axis: 'Parameter | None' = None, core_radius: 'Parameter'"
+        " = 0.05, profile: 'str' = 'compact', window: 'Window | None' = None)"
+    ),
+    'aerodiff.Track': "(times, values, interpolation: 'Interpolation' = 'linear')",
+    'aerodiff.Uniform': "(velocity: 'Parameter', window: 'Window | None' = None)",
+    'aerodiff.Window': "(region: 'AbstractRegion', falloff=0.5)",
+    'aerodiff.free': (
+        "(scene: 'Scene', *names: 'str', bounds: 'Mapping[str, tuple] | None' ="
+        " None, ties: 'Sequence[Sequence[str]]' = (), scale: 'Mapping[str, "
+        "object] | None' = None) -> 'FreeParameters'"
+    ),
+    'aerodiff.leaf_template': '(length=0.07, width=0.05, dome=0.003)',
+    'aerodiff.report': "(targets: 'Sequence[AbstractTarget]', traj: 'Trajectory') -> 'list[dict]'",
     'aerodiff.simulate': (
-        "(scene: 'Scene', t1: 'float', dt: 'float', *, save_every: 'int' = 1, substeps: 'int' = "
-        "1, checkpoint: 'Checkpoint' = 'nested', check_stability: 'bool' = True, throw: 'bool' = "
-        "True) -> 'Trajectory'"
+        "(scene: 'Scene', t1: 'float', dt: 'float', *, save_every: 'int' = 1, "
+        "substeps: 'int' = 1, checkpoint: 'Checkpoint' = 'nested', "
+        "check_stability: 'bool' = True, throw: 'bool' = True) -> 'Trajectory'"
     ),
     'aerodiff.solve': (
-        "(scene: 'Scene', targets: 'Sequence[AbstractTarget]', free: 'FreeParameters', t1: "
-        "'float', dt: 'float', *, solver: 'str | optx.AbstractLeastSquaresSolver | "
-        "optx.AbstractMinimiser' = 'levenberg_marquardt', rtol: 'float' = 0.0001, atol: 'float' ="
-        " 1e-06, max_steps: 'int' = 40, substeps: 'int' = 1, frame_rate: 'float' = 60.0, "
-        "checkpoint: 'str' = 'nested', regularisation: 'float' = 0.0, jac: 'str' = 'auto', "
-        "gradients: 'str' = 'exact', shadow_rate: 'float' = 1.0, ensemble: 'Sequence[dict] | "
-        "None' = None, holdout: 'dict | None' = None, patience: 'int' = 8, goals: 'Sequence[int] "
-        "| None' = None, goal_fraction: 'float' = 1.0, verbose: 'bool' = True, callback: "
+        "(scene: 'Scene', targets: 'Sequence[AbstractTarget]', free: "
+        "'FreeParameters', t1: 'float', dt: 'float', *, solver: 'str | "
+        "optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser' = "
+        "'levenberg_marquardt', rtol: 'float' = 0.0001, atol: 'float' = 1e-06, "
+        "max_steps: 'int' = 40, substeps: 'int' = 1, frame_rate: 'float' = "
+        "60.0, checkpoint: 'str' = 'nested', regularisation: 'float' = 0.0, "
+        "jac: 'str' = 'auto', gradients: 'str' = 'exact', shadow_rate: 'float' "
+        "= 1.0, ensemble: 'Sequence[dict] | None' = None, holdout: 'dict | "
+        "None' = None, patience: 'int' = 8, goals: 'Sequence[int] | None' = "
+        "None, goal_fraction: 'float' = 1.0, verbose: 'bool' = True, callback: "
         "'Callable[..., Any] | None' = None) -> 'DesignResult'"
     ),
-    'aerodiff.io.load':
-        "(path: 'str | Path') -> 'Problem'",
-    'aerodiff.io.loads':
-        "(text: 'str', *, source: 'str' = '<string>') -> 'Problem'",
-    'aerodiff.io.save':
-        "(problem: 'Problem | Mapping[str, Any]', path: 'str | Path') -> 'Path'",
-    'aerodiff.io.dumps':
-        "(problem: 'Problem | Mapping[str, Any]', *, source: 'str' = '<spec>') -> 'str'",
-    'aerodiff.io.from_spec':
-        "(spec: 'Mapping[str, Any]', *, source: 'str' = '<spec>') -> 'Problem'",
-    'aerodiff.io.to_spec': (
-        "(scene: 'Scene', targets=(), free=None, settings=None, *, holdout=None, recipes: "
-        "'Mapping[str, Mapping[str, Any]] | None' = None) -> 'dict[str, Any]'"
+    'aerodiff.io.load': "(path: 'str | Path') -> 'Problem'",
+    'aerodiff.io.loads': "(text: 'str', *, source: 'str' = '<string>') -> 'Problem'",
+    'aerodiff.io.save': "(problem: 'Problem | Mapping[str, Any]', path: 'str | Path') -> 'Path'",
+    'aerodiff.io.dumps': (
+        "(problem: 'Problem | Mapping[str, Any]', *, source: 'str' = '<spec>') "
+        "-> 'str'"
     ),
-    'aerodiff.io.with_solution':
-        "(problem: 'Problem', solved) -> 'Problem'",
-    'aerodiff.scenes.get':
-        "(name: 'str', **size) -> 'tuple[Scene, Settings]'",
-    'aerodiff.scenes.names':
-        "() -> 'list[str]'",
-    'aerodiff.scenes.describe':
-        "(name: 'str') -> 'str'",
-    'aerodiff.scenes.problem':
-        "(name: 'str', **size) -> 'Problem'",
-    'aerodiff.scenes.problem_names':
-        "() -> 'list[str]'",
-    'aerodiff.scenes.register':
-        "(fn: 'SceneFactory') -> 'SceneFactory'",
-    'aerodiff.scenes.register_problem':
-        "(name: 'str') -> 'Callable[[ProblemFactory], ProblemFactory]'",
-    'aerodiff.scenes.stable_substeps':
-        "(scene: 'Scene', dt: 'float') -> 'int'",
-    'aerodiff.scenes.success':
-        "(report: 'list[dict]', goals: 'Sequence[int] | None' = None) -> 'float'",
+    'aerodiff.io.from_spec': (
+        "(spec: 'Mapping[str, Any]', *, source: 'str' = '<spec>') -> 'Problem'"
+    ),
+    'aerodiff.io.to_spec': (
+        "(scene: 'Scene', targets=(), free=None, settings=None, *, "
+        "holdout=None, recipes: 'Mapping[str, Mapping[str, Any]] | None' = "
+        "None) -> 'dict[str, Any]'"
+    ),
+    'aerodiff.io.with_solution': "(problem: 'Problem', solved) -> 'Problem'",
+    'aerodiff.scenes.get': "(name: 'str', **size) -> 'tuple[Scene, Settings]'",
+    'aerodiff.scenes.names': "() -> 'list[str]'",
+    'aerodiff.scenes.describe': "(name: 'str') -> 'str'",
+    'aerodiff.scenes.problem': "(name: 'str', **size) -> 'Problem'",
+    'aerodiff.scenes.problem_names': "() -> 'list[str]'",
+    'aerodiff.scenes.register': "(fn: 'SceneFactory') -> 'SceneFactory'",
+    'aerodiff.scenes.register_problem': (
+        "(name: 'str') -> 'Callable[[ProblemFactory], ProblemFactory]'"
+    ),
+    'aerodiff.scenes.stable_substeps': "(scene: 'Scene', dt: 'float') -> 'int'",
+    'aerodiff.scenes.success': (
+        "(report: 'list[dict]', goals: 'Sequence[int] | None' = None) -> "
+        "'float'"
+    ),
     'aerodiff.scenes.cyclone_bin': (
-        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body: 'str' = 'leaves')"
-        " -> 'tuple[Scene, Settings]'"
+        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
+        " 'str' = 'leaves') -> 'tuple[Scene, Settings]'"
     ),
     'aerodiff.scenes.cyclone_bin_problem': (
-        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body: 'str' = 'leaves',"
-        " max_steps: 'int | None' = None) -> 'Problem'"
+        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
+        " 'str' = 'leaves', max_steps: 'int | None' = None) -> 'Problem'"
     ),
     'aerodiff.scenes.leaves': (
-        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False) -> 'tuple[Scene, "
-        "Settings]'"
+        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False) -> "
+        "'tuple[Scene, Settings]'"
     ),
     'aerodiff.scenes.slide': (
-        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body: 'str' = 'leaves')"
-        " -> 'tuple[Scene, Settings]'"
+        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
+        " 'str' = 'leaves') -> 'tuple[Scene, Settings]'"
     ),
     'aerodiff.scenes.slide_problem': (
-        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body: 'str' = "
-        "'particles', max_steps: 'int | None' = None) -> 'Problem'"
+        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
+        " 'str' = 'particles', max_steps: 'int | None' = None) -> 'Problem'"
     ),
     'aerodiff.scenes.path': (
-        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body: 'str' = "
-        "'particles') -> 'tuple[Scene, Settings]'"
+        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
+        " 'str' = 'particles') -> 'tuple[Scene, Settings]'"
     ),
     'aerodiff.scenes.path_problem': (
-        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body: 'str' = "
-        "'particles', max_steps: 'int | None' = None) -> 'Problem'"
+        "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
+        " 'str' = 'particles', max_steps: 'int | None' = None) -> 'Problem'"
     ),
     'aerodiff.plot.trajectories': (
-        "(traj: 'Trajectory', group: 'str', ax=None, *, projection: 'str' = 'xz', ground: 'float "
-        "| Ground | None' = 0.0, color=None, cmap: 'str' = 'viridis', linewidth: 'float' = 0.8, "
-        "alpha: 'float' = 0.85, markers: 'bool' = True, legend: 'bool' = True, title: 'str | "
-        "None' = None, targets=None)"
+        "(traj: 'Trajectory', group: 'str', ax=None, *, projection: 'str' = "
+        "'xz', ground: 'float | Ground | None' = 0.0, color=None, cmap: 'str' ="
+        " 'viridis', linewidth: 'float' = 0.8, alpha: 'float' = 0.85, markers: "
+        "'bool' = True, legend: 'bool' = True, title: 'str | None' = None, "
+        'targets=None)'
     ),
     'aerodiff.plot.regions': (
-        "(items, ax=None, *, projection: 'str' = 'xz', color=None, alpha: 'float' = 0.2, labels: "
-        "'bool' = True)"
+        "(items, ax=None, *, projection: 'str' = 'xz', color=None, alpha: "
+        "'float' = 0.2, labels: 'bool' = True)"
     ),
     'aerodiff.plot.streamlines': (
-        "(flow: 'Flow | AbstractPrimitive', plane='xy', extent=None, t: 'float' = 0.0, ax=None, "
-        "*, density: 'float' = 1.2, glyphs: 'bool' = True, stagnation: 'bool' = True, "
-        "psi_contours: 'bool' = False, n_contours: 'int' = 24, resolution: 'int' = 160, cmap: "
-        "'str' = 'viridis', colorbar: 'bool' = True, linewidth: 'float' = 0.9, glyph_size: "
-        "'float' = 0.035, labels: 'bool' = True, title: 'str | None' = None)"
+        "(flow: 'Flow | AbstractPrimitive', plane='xy', extent=None, t: 'float'"
+        " = 0.0, ax=None, *, density: 'float' = 1.2, glyphs: 'bool' = True, "
+        "stagnation: 'bool' = True, psi_contours: 'bool' = False, n_contours: "
+        "'int' = 24, resolution: 'int' = 160, cmap: 'str' = 'viridis', "
+        "colorbar: 'bool' = True, linewidth: 'float' = 0.9, glyph_size: 'float'"
+        " = 0.035, labels: 'bool' = True, title: 'str | None' = None)"
     ),
     'aerodiff.plot.stagnation_points': (
-        "(flow: 'Flow | AbstractPrimitive', plane='xy', extent=None, t: 'float' = 0.0, *, "
-        "resolution: 'int' = 160) -> 'np.ndarray'"
+        "(flow: 'Flow | AbstractPrimitive', plane='xy', extent=None, t: 'float'"
+        " = 0.0, *, resolution: 'int' = 160) -> 'np.ndarray'"
     ),
     'aerodiff.plot.leaves': (
-        "(traj: 'Trajectory', group: 'str' = 'leaves', frames=None, ax=None, *, projection: 'str'"
-        " = '3d', triangles=None, scale: 'float' = 1.0, light=(0.3, -0.45, 0.85), ambient: "
-        "'float' = 0.35, cmap: 'str' = 'autumn', color=None, paths: 'bool' = True, ground: 'float"
-        " | Ground | None' = 0.0, title: 'str | None' = None)"
+        "(traj: 'Trajectory', group: 'str' = 'leaves', frames=None, ax=None, *,"
+        " projection: 'str' = '3d', triangles=None, scale: 'float' = 1.0, "
+        "light=(0.3, -0.45, 0.85), ambient: 'float' = 0.35, cmap: 'str' = "
+        "'autumn', color=None, paths: 'bool' = True, ground: 'float | Ground | "
+        "None' = 0.0, title: 'str | None' = None)"
     ),
-    'aerodiff.plot.history':
-        "(result, ax=None, *, title: 'str | None' = None)",
+    'aerodiff.plot.history': "(result, ax=None, *, title: 'str | None' = None)",
     'aerodiff.plot.before_after': (
-        "(result, group: 'str', *, projection: 'str' = 'xz', targets=None, ax=None, ground: "
-        "'float | Ground | None' = 0.0, **kwargs)"
+        "(result, group: 'str', *, projection: 'str' = 'xz', targets=None, "
+        "ax=None, ground: 'float | Ground | None' = 0.0, **kwargs)"
     ),
     'aerodiff.plot.animate': (
-        "(traj: 'Trajectory', group: 'str', path, *, fps: 'float' = 24, frames=None, size=(6, 4),"
-        " dpi: 'int' = 100, projection: 'str' = '3d', progress: 'bool' = True, triangles=None, "
-        "scale: 'float' = 1.0, trail: 'bool' = True, targets=None, ground: 'float | Ground | "
-        "None' = 0.0, color='tab:orange', light=(0.3, -0.45, 0.85)) -> 'pathlib.Path'"
+        "(traj: 'Trajectory', group: 'str', path, *, fps: 'float' = 24, "
+        "frames=None, size=(6, 4), dpi: 'int' = 100, projection: 'str' = '3d', "
+        "progress: 'bool' = True, triangles=None, scale: 'float' = 1.0, trail: "
+        "'bool' = True, targets=None, ground: 'float | Ground | None' = 0.0, "
+        "color='tab:orange', light=(0.3, -0.45, 0.85)) -> 'pathlib.Path'"
     ),
     'aerodiff.export.export': (
-        "(traj: 'Trajectory', directory: 'str | Path', fps: 'float' = 24, groups: 'Sequence[str] "
-        "| None' = None, formats: 'Sequence[str]' = ('npz', 'csv', 'gltf'), *, up: 'Up' = 'y', "
-        "triangles=None, particle_size: 'float' = 0.01) -> 'list[Path]'"
+        "(traj: 'Trajectory', directory: 'str | Path', fps: 'float' = 24, "
+        "groups: 'Sequence[str] | None' = None, formats: 'Sequence[str]' = "
+        "('npz', 'csv', 'gltf'), *, up: 'Up' = 'y', triangles=None, "
+        "particle_size: 'float' = 0.01) -> 'list[Path]'"
     ),
     'aerodiff.export.resample': (
-        "(traj: 'Trajectory', fps: 'float' = 24, groups: 'Sequence[str] | None' = None) -> "
-        '"tuple[Float[np.ndarray, \' K\'], dict[str, Frames]]"'
+        "(traj: 'Trajectory', fps: 'float' = 24, groups: 'Sequence[str] | None'"
+        ' = None) -> "tuple[Float[np.ndarray, \' K\'], dict[str, Frames]]"'
     ),
-    'aerodiff.export.frame_times':
-        '(t0: \'float\', t1: \'float\', fps: \'float\') -> "Float[np.ndarray, \' K\']"',
+    'aerodiff.export.frame_times': (
+        '(t0: \'float\', t1: \'float\', fps: \'float\') -> "Float[np.ndarray, \' K\']"'
+    ),
     'aerodiff.design.free': (
-        "(scene: 'Scene', *names: 'str', bounds: 'Mapping[str, tuple] | None' = None, ties: "
-        "'Sequence[Sequence[str]]' = (), scale: 'Mapping[str, object] | None' = None) -> "
-        "'FreeParameters'"
+        "(scene: 'Scene', *names: 'str', bounds: 'Mapping[str, tuple] | None' ="
+        " None, ties: 'Sequence[Sequence[str]]' = (), scale: 'Mapping[str, "
+        "object] | None' = None) -> 'FreeParameters'"
     ),
     'aerodiff.design.solve': (
-        "(scene: 'Scene', targets: 'Sequence[AbstractTarget]', free: 'FreeParameters', t1: "
-        "'float', dt: 'float', *, solver: 'str | optx.AbstractLeastSquaresSolver | "
-        "optx.AbstractMinimiser' = 'levenberg_marquardt', rtol: 'float' = 0.0001, atol: 'float' ="
-        " 1e-06, max_steps: 'int' = 40, substeps: 'int' = 1, frame_rate: 'float' = 60.0, "
-        "checkpoint: 'str' = 'nested', regularisation: 'float' = 0.0, jac: 'str' = 'auto', "
-        "gradients: 'str' = 'exact', shadow_rate: 'float' = 1.0, ensemble: 'Sequence[dict] | "
-        "None' = None, holdout: 'dict | None' = None, patience: 'int' = 8, goals: 'Sequence[int] "
-        "| None' = None, goal_fraction: 'float' = 1.0, verbose: 'bool' = True, callback: "
+        "(scene: 'Scene', targets: 'Sequence[AbstractTarget]', free: "
+        "'FreeParameters', t1: 'float', dt: 'float', *, solver: 'str | "
+        "optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser' = "
+        "'levenberg_marquardt', rtol: 'float' = 0.0001, atol: 'float' = 1e-06, "
+        "max_steps: 'int' = 40, substeps: 'int' = 1, frame_rate: 'float' = "
+        "60.0, checkpoint: 'str' = 'nested', regularisation: 'float' = 0.0, "
+        "jac: 'str' = 'auto', gradients: 'str' = 'exact', shadow_rate: 'float' "
+        "= 1.0, ensemble: 'Sequence[dict] | None' = None, holdout: 'dict | "
+        "None' = None, patience: 'int' = 8, goals: 'Sequence[int] | None' = "
+        "None, goal_fraction: 'float' = 1.0, verbose: 'bool' = True, callback: "
         "'Callable[..., Any] | None' = None) -> 'DesignResult'"
     ),
-    'aerodiff.design.report':
-        "(targets: 'Sequence[AbstractTarget]', traj: 'Trajectory') -> 'list[dict]'",
-    'aerodiff.design.residual_vector':
-        '(targets: \'Sequence[AbstractTarget]\', traj: \'Trajectory\') -> "Float[Array, \' R\']"',
+    'aerodiff.design.report': (
+        "(targets: 'Sequence[AbstractTarget]', traj: 'Trajectory') -> "
+        "'list[dict]'"
+    ),
+    'aerodiff.design.residual_vector': (
+        "(targets: 'Sequence[AbstractTarget]', traj: 'Trajectory') -> "
+        '"Float[Array, \' R\']"'
+    ),
     'aerodiff.design.shadow_trajectory': (
-        '(traj: \'Trajectory\', flow: \'Flow\', gravity: "Float[Array, \'3\']", '
-        "rate: 'float' = 1.0) ->"
-        " 'Trajectory'"
+        '(traj: \'Trajectory\', flow: \'Flow\', gravity: "Float[Array, \'3\']", rate:'
+        " 'float' = 1.0) -> 'Trajectory'"
     ),
 }
 

@@ -211,7 +211,7 @@ class Leaves(AbstractBody):
             raise ValueError(f"Leaves.triangles must have shape (T, 3), got {tris.shape}")
         if not np.issubdtype(tris.dtype, np.integer) or tris.min() < 0 or tris.max() >= n_verts:
             raise ValueError(f"Leaves.triangles must be vertex indices in [0, {n_verts})")
-        self.triangles = tuple(tuple(int(i) for i in t) for t in tris)
+        self.triangles = tuple((int(a), int(b), int(c)) for a, b, c in tris)
         sp = default_springs(self.triangles) if springs is None else springs
         sp_arr = np.asarray(sp)
         if sp_arr.ndim != 2 or sp_arr.shape[1] != 2 or sp_arr.min() < 0 or \

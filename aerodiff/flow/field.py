@@ -58,14 +58,18 @@ class Flow(AbstractField):
 
     def velocity_terms(self, X: Components, t) -> Components:
         """The sum of the groups' velocity terms (see :meth:`AbstractField.velocity_terms`)."""
-        acc = None
+        acc: Components | None = None
         for group in self.groups.values():
-            v = group.velocity_terms(X, t)
-            acc = v if acc is None else tuple(a + b for a, b in zip(acc, v, strict=True))
+            u, v, w = group.velocity_terms(X, t)
+            acc = (u, v, w) if acc is None else (acc[0] + u, acc[1] + v, acc[2] + w)
         if acc is None:
             zero = jnp.zeros((), jnp.result_type(X[0]))
             return zero, zero, zero
         return acc
+
+    def velocity(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
+        """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` in s."""
+        return self(x, t)
 
     def potential(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
         """Sum of the groups' potentials (m^2/s); refused if a group is windowed."""

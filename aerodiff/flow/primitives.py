@@ -38,6 +38,8 @@ from . import profiles as _profiles
 from .window import Window
 
 Components = tuple[Array, Array, Array]
+# a primitive's parameter as given: constant numbers (the group's shape) or a keyframed Track
+Parameter = ArrayLike | Track
 INV_2PI = 1.0 / (2.0 * math.pi)
 INV_4PI = 1.0 / (4.0 * math.pi)
 # Above this many primitives in one group the loop over them is rolled (lax.fori_loop):
@@ -50,6 +52,16 @@ def split(x) -> Components:
     if x.ndim == 0 or x.shape[-1] != 3:
         raise ValueError(f"positions must have shape (..., 3), got {tuple(x.shape)}")
     return x[..., 0], x[..., 1], x[..., 2]
+
+
+def _in_plane(u, w, e1, e2) -> Components:
+    """The vector u e1 + w e2 as components, for in-plane coordinates (u, w) on (e1, e2)."""
+    return (u * e1[0] + w * e2[0], u * e1[1] + w * e2[1], u * e1[2] + w * e2[2])
+
+
+def _components(terms: tuple[Array, ...]) -> Components:
+    x, y, z = terms
+    return x, y, z
 
 
 def _sum_over(k_count: int, term, X: Components, width: int = 3) -> tuple[Array, ...]:
@@ -140,15 +152,12 @@ class AbstractField(eqx.Module):
     def velocity_components(self, X: Components, t) -> Components:
         """Velocity components (u, v, w), each of ``X[0]``'s shape, at points (X, Y, Z)."""
         shape = jnp.shape(X[0])
-        return tuple(jnp.broadcast_to(c, shape) for c in self.velocity_terms(X, t))
-
-    def velocity(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
-        """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` (s)."""
-        return jnp.stack(self.velocity_components(split(x), t), axis=-1)
+        u, v, w = self.velocity_terms(X, t)
+        return jnp.broadcast_to(u, shape), jnp.broadcast_to(v, shape), jnp.broadcast_to(w, shape)
 
     def __call__(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
-        """Same as :meth:`velocity`."""
-        return self.velocity(x, t)
+        """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` (s)."""
+        return jnp.stack(self.velocity_components(split(x), t), axis=-1)
 
 
 class AbstractPrimitive(AbstractField):
@@ -222,7 +231,7 @@ class Uniform(AbstractPrimitive):
     velocity: Float[Array, "3"] | Track
     window: Window | None = None
 
-    def __init__(self, velocity, window: Window | None = None):
+    def __init__(self, velocity: Parameter, window: Window | None = None):
         self.window = _check_window("Uniform.window", window)
         if not isinstance(velocity, Track):
             velocity = as_float_array("Uniform.velocity", velocity)
@@ -352,7 +361,7 @@ class AbstractLinePrimitive(AbstractPrimitive):
                 big_w = jnp.sum(jnp.stack([tk[1] for tk in terms]), axis=0)
             else:
                 big_u, big_w = _sum_over(self.size, planar, X, width=2)
-            return tuple(big_u * e1[j] + big_w * e2[j] for j in range(3))
+            return _in_plane(big_u, big_w, e1, e2)
 
         e1, e2 = perpendicular_frame(unit(a))
 
@@ -361,9 +370,9 @@ class AbstractLinePrimitive(AbstractPrimitive):
             du = dx * e1[k, 0] + dy * e1[k, 1] + dz * e1[k, 2]
             dw = dx * e2[k, 0] + dy * e2[k, 1] + dz * e2[k, 2]
             uu, ww = term(k, du, dw, du * du + dw * dw, rc[k], e1[k], e2[k])
-            return tuple(uu * e1[k, j] + ww * e2[k, j] for j in range(3))
+            return _in_plane(uu, ww, e1[k], e2[k])
 
-        return _sum_over(self.size, spatial, X)
+        return _components(_sum_over(self.size, spatial, X))
 
     def _local(self, x, t):
         """Per-primitive perpendicular offsets p (K, ..., 3), r2 and frames, for potentials."""
@@ -416,7 +425,8 @@ class LineSource(AbstractLinePrimitive):
 
     strength: Float[Array, " K"] | Track
 
-    def __init__(self, centre, strength, axis=None, core_radius=0.05, profile="compact",
+    def __init__(self, centre: Parameter, strength: Parameter, axis: Parameter | None = None,
+                 core_radius: Parameter = 0.05, profile: str = "compact",
                  window: Window | None = None):
         self._init_line(centre, axis, core_radius, profile, {"strength": strength}, window)
 
@@ -463,7 +473,8 @@ class LineVortex(AbstractLinePrimitive):
 
     strength: Float[Array, " K"] | Track
 
-    def __init__(self, centre, strength, axis=None, core_radius=0.05, profile="compact",
+    def __init__(self, centre: Parameter, strength: Parameter, axis: Parameter | None = None,
+                 core_radius: Parameter = 0.05, profile: str = "compact",
                  window: Window | None = None):
         self._init_line(centre, axis, core_radius, profile, {"strength": strength}, window)
 
@@ -514,16 +525,16 @@ class SpiralVortex(AbstractLinePrimitive):
     strength: Float[Array, " K"] | Track
     source_strength: Float[Array, " K"] | Track
 
-    def __init__(self, centre, strength, source_strength, axis=None, core_radius=0.05,
-                 profile="compact", window: Window | None = None):
+    def __init__(self, centre: Parameter, strength: Parameter, source_strength: Parameter,
+                 axis: Parameter | None = None, core_radius: Parameter = 0.05,
+                 profile: str = "compact", window: Window | None = None):
         self._init_line(centre, axis, core_radius, profile,
                         {"strength": strength, "source_strength": source_strength}, window)
 
     def _parts(self):
-        common = dict(centre=self.centre, axis=self.axis, core_radius=self.core_radius,
-                      profile=self.profile)
-        return (LineVortex(strength=self.strength, **common),
-                LineSource(strength=self.source_strength, **common))
+        c, a, rc, prof = self.centre, self.axis, self.core_radius, self.profile
+        return (LineVortex(c, self.strength, axis=a, core_radius=rc, profile=prof),
+                LineSource(c, self.source_strength, axis=a, core_radius=rc, profile=prof))
 
     def _field(self, X, t):
         b = evaluate(self.strength, t) * INV_2PI
@@ -565,7 +576,8 @@ class LineDoublet(AbstractLinePrimitive):
 
     moment: Float[Array, "K 3"] | Track
 
-    def __init__(self, centre, moment, axis=None, core_radius=0.05, profile="compact",
+    def __init__(self, centre: Parameter, moment: Parameter, axis: Parameter | None = None,
+                 core_radius: Parameter = 0.05, profile: str = "compact",
                  window: Window | None = None):
         cls = type(self).__name__
         k = _group_size(cls, centre)
@@ -664,8 +676,8 @@ class PointSource(_PointGroup):
 
     strength: Float[Array, " K"] | Track
 
-    def __init__(self, centre, strength, core_radius=0.05, profile="compact",
-                 window: Window | None = None):
+    def __init__(self, centre: Parameter, strength: Parameter, core_radius: Parameter = 0.05,
+                 profile: str = "compact", window: Window | None = None):
         k = self._init_point(centre, core_radius, profile, window)
         self.strength = _strength_param("PointSource.strength", strength, k)
         check_same_size("PointSource", {"centre": k, "strength": param_shape(self.strength)[0],
@@ -682,7 +694,7 @@ class PointSource(_PointGroup):
             f = q[k] * _profiles.point_radial(r2, rc[k], self.profile)[0]
             return f * d[0], f * d[1], f * d[2]
 
-        return _sum_over(self.size, term, X)
+        return _components(_sum_over(self.size, term, X))
 
     @pointwise
     def potential(self, x, t=0.0):
@@ -726,8 +738,8 @@ class PointDoublet(_PointGroup):
 
     moment: Float[Array, "K 3"] | Track
 
-    def __init__(self, centre, moment, core_radius=0.05, profile="compact",
-                 window: Window | None = None):
+    def __init__(self, centre: Parameter, moment: Parameter, core_radius: Parameter = 0.05,
+                 profile: str = "compact", window: Window | None = None):
         k = self._init_point(centre, core_radius, profile, window)
         self.moment = _vector_param("PointDoublet.moment", moment, k)
         check_same_size("PointDoublet", {"centre": k, "moment": param_shape(self.moment)[0],
@@ -753,7 +765,7 @@ class PointDoublet(_PointGroup):
             f = 2.0 * dh * (m[k, 0] * d[0] + m[k, 1] * d[1] + m[k, 2] * d[2])
             return h * m[k, 0] + f * d[0], h * m[k, 1] + f * d[1], h * m[k, 2] + f * d[2]
 
-        return _sum_over(self.size, term, X)
+        return _components(_sum_over(self.size, term, X))
 
     @pointwise
     def potential(self, x, t=0.0):
