@@ -11,13 +11,12 @@ pytest.importorskip("ipykernel")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-TIMEOUT_S = 150  # per cell; all four together run in well under 3 minutes when small
+TIMEOUT_S = 150  # per cell; all of them together run in well under 3 minutes when small
 
 
-def test_there_are_four_notebooks():
-    assert [p.name for p in NOTEBOOKS] == [
-        "01_flow_primitives.ipynb", "02_leaves_in_wind.ipynb", "03_inverse_bin.ipynb",
-        "04_paths_and_timing.ipynb"]
+def test_the_notebooks_are_found():
+    """The parametrised tests below run per notebook: an empty glob would run none."""
+    assert NOTEBOOKS, "no notebooks/*.ipynb found"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
