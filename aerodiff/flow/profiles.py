@@ -43,56 +43,70 @@ POINT_PROFILES = ("compact", "softened")
 _Q = (105.0 / 16, -189.0 / 16, 135.0 / 16, -35.0 / 16)
 
 
+# Every branch below is written so that its value AND its derivatives stay finite where
+# jnp.where does not select it: an unselected infinity still meets a zero cotangent, and
+# 0 * inf = NaN. So the core polynomials see s clamped into the core, the singular branch a
+# distance clamped out of it, and the core enters through powers of 1 / R_c (a power of R_c
+# itself underflows: R_c^10 = 1e-40 for a 0.1 mm core, and d(1/x)/dx = -1/x^2 then divides
+# by zero).
+
+
 def line_radial(r2, core, profile: str):
     """h(r2) and dh/dr2 for line primitives. ``r2`` any shape, ``core`` broadcastable."""
-    c2 = core * core
+    inv_c = 1.0 / core
+    inv_c2 = inv_c * inv_c
     if profile == "softened":
-        h = 1.0 / (r2 + c2)
+        # 1 / (r2 + c2) = inv_c2 / (1 + s): no power of the core below inv_c2
+        h = inv_c2 / (1.0 + r2 * inv_c2)
         return h, -h * h
+    s = r2 * inv_c2
     if profile == "compact":
-        s = r2 / c2
         inside = s < 1.0
-        r2s = jnp.where(inside, c2, r2)  # the singular branch never sees r = 0
-        inv = 1.0 / r2s
-        p = 4.0 + s * (-6.0 + s * (4.0 - s))
-        dp = -6.0 + s * (8.0 - 3.0 * s)
-        h = jnp.where(inside, p / c2, inv)
-        dh = jnp.where(inside, dp / (c2 * c2), -inv * inv)
+        si = jnp.where(inside, s, 1.0)
+        inv = 1.0 / jnp.where(inside, 1.0, r2)  # the singular branch never sees r = 0
+        p = 4.0 + si * (-6.0 + si * (4.0 - si))
+        dp = -6.0 + si * (8.0 - 3.0 * si)
+        h = jnp.where(inside, p * inv_c2, inv)
+        dh = jnp.where(inside, dp * (inv_c2 * inv_c2), -inv * inv)
         return h, dh
     if profile == "lamb_oseen":
-        s = r2 / c2
         # series below the point where its truncation error (~s^4) meets the closed form's
         # cancellation error (~eps / s) in this dtype
         small = s < (0.1 if jnp.result_type(s) == jnp.float32 else 1e-3)
+        sm = jnp.where(small, s, 0.0)
         ss = jnp.where(small, 1.0, s)
+        inv_ss = 1.0 / ss
         e = jnp.exp(-ss)
-        phi1 = jnp.where(small, 1.0 - s / 2 + s * s / 6 - s**3 / 24, -jnp.expm1(-ss) / ss)
+        phi1 = jnp.where(small, 1.0 - sm / 2 + sm * sm / 6 - sm**3 / 24, -jnp.expm1(-ss) * inv_ss)
         # e (1 + s) - 1 written as expm1(-s) + s e: no cancellation against the 1
         dphi1 = jnp.where(
-            small, -0.5 + s / 3 - s * s / 8 + s**3 / 30, (jnp.expm1(-ss) + ss * e) / (ss * ss)
+            small, -0.5 + sm / 3 - sm * sm / 8 + sm**3 / 30,
+            (jnp.expm1(-ss) * inv_ss + e) * inv_ss,
         )
-        return phi1 / c2, dphi1 / (c2 * c2)
+        return phi1 * inv_c2, dphi1 * (inv_c2 * inv_c2)
     raise ValueError(f"unknown line core profile {profile!r}; choose one of {LINE_PROFILES}")
 
 
 def point_radial(r2, core, profile: str):
     """h(r2) and dh/dr2 for point primitives (singular h = r2^-3/2)."""
-    c2 = core * core
+    inv_c = 1.0 / core
+    inv_c2 = inv_c * inv_c
+    inv_c3 = inv_c2 * inv_c
     if profile == "softened":
-        w = 1.0 / (r2 + c2)
-        h = w * jnp.sqrt(w)
-        return h, -1.5 * h * w
+        w = 1.0 / (1.0 + r2 * inv_c2)  # (r2 + c2) w = c2
+        sw = jnp.sqrt(w)
+        h = inv_c3 * w * sw
+        return h, -1.5 * h * w * inv_c2
     if profile == "compact":
-        u = r2 / c2
+        u = r2 * inv_c2
         inside = u < 1.0
-        r2s = jnp.where(inside, c2, r2)
-        inv = 1.0 / r2s
+        ui = jnp.where(inside, u, 1.0)
+        inv = 1.0 / jnp.where(inside, 1.0, r2)
         hs = inv * jnp.sqrt(inv)
-        c3 = c2 * core
-        q = _Q[0] + u * (_Q[1] + u * (_Q[2] + u * _Q[3]))
-        dq = _Q[1] + u * (2 * _Q[2] + u * 3 * _Q[3])
-        h = jnp.where(inside, q / c3, hs)
-        dh = jnp.where(inside, dq / (c3 * c2), -1.5 * hs * inv)
+        q = _Q[0] + ui * (_Q[1] + ui * (_Q[2] + ui * _Q[3]))
+        dq = _Q[1] + ui * (2 * _Q[2] + ui * 3 * _Q[3])
+        h = jnp.where(inside, q * inv_c3, hs)
+        dh = jnp.where(inside, dq * (inv_c3 * inv_c2), -1.5 * hs * inv)
         return h, dh
     raise ValueError(f"unknown point core profile {profile!r}; choose one of {POINT_PROFILES}")
 
