@@ -38,11 +38,14 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Literal
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
 from ._checks import positive_number
 from .sim import Trajectory
+from .tracks import interpolate
 
 FORMATS = ("npz", "csv", "gltf")
 Up = Literal["y", "z"]
@@ -102,47 +105,26 @@ def resample(traj: Trajectory, fps: float = 24,
     """
     fps = _check_fps(fps)
     groups = _check_groups(traj, groups)
-    t = np.asarray(traj.times, dtype=np.float64)
-    if t.ndim != 1 or t.size == 0:
-        raise ValueError(f"traj.times must have shape (F,) with F >= 1, got {t.shape}")
-    if np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
-        raise ValueError("traj.times must be finite and strictly increasing")
+    t = _saved_times(traj)
     times = frame_times(float(t[0]), float(t[-1]), fps)
     if times.size == 0:
         raise ValueError(
             f"the trajectory spans {t[0]:.6g} s to {t[-1]:.6g} s, which holds no frame time "
             f"k / {fps:g} s; simulate longer or raise fps")
-    # Interval i = [t[i], t[i+1]] and weight w of each frame time; clipped so that times a
-    # rounding error outside the span take the end frames.
-    if t.size == 1:
-        lo = hi = np.zeros(times.shape, dtype=np.intp)
-        w = np.zeros(times.shape)
-    else:
-        lo = np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 2)
-        hi = lo + 1
-        w = np.clip((times - t[lo]) / (t[hi] - t[lo]), 0.0, 1.0)
-
-    def lerp(a):
-        ww = w.reshape((-1,) + (1,) * (a.ndim - 1))
-        return (1.0 - ww) * a[lo] + ww * a[hi]
-
+    # Each frame time's position i + w among the saved frames (held at the ends, so that
+    # times a rounding error outside the span take the end frames): slerp's interval and
+    # weight.
+    position = _interpolate64(t, np.arange(t.size, dtype=np.float64), times)
+    lo = np.minimum(np.floor(position).astype(np.intp), max(t.size - 2, 0))
+    hi = np.minimum(lo + 1, t.size - 1)
+    w = position - lo
     out = {}
     for name in groups:
-        body = traj[name]
-        arrays = {"positions": np.asarray(body.positions, dtype=np.float64),
-                  "centroids": np.asarray(body.centroids, dtype=np.float64)}
-        if body.orientations is not None:
-            arrays["orientations"] = np.asarray(body.orientations, dtype=np.float64)
-        for key, a in arrays.items():
-            bad = ~np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)
-            if bad.any():
-                raise ValueError(
-                    f"traj[{name!r}].{key} is non-finite from t = {t[np.argmax(bad)]:.6g} s "
-                    f"on ({traj.message or 'non-finite values'}); nothing to export")
+        arrays = _finite_arrays(traj, name, t)
         q = arrays.get("orientations")
         out[name] = Frames(
-            positions=lerp(arrays["positions"]),
-            centroids=lerp(arrays["centroids"]),
+            positions=_interpolate64(t, arrays["positions"], times),
+            centroids=_interpolate64(t, arrays["centroids"], times),
             orientations=None if q is None else _slerp(_continuous(q), lo, hi, w),
         )
     return times, out
@@ -202,7 +184,7 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
             files.append(_write_glb(gltf, directory / f"{name}.glb", name, times, fps, up,
                                     data, particle_size))
         written.extend(files)
-        manifest["groups"][name] = {"kind": "leaves" if data.leaves else "particles",
+        manifest["groups"][name] = {"kind": "particles" if data.leaves is None else "leaves",
                                     "bodies": int(data.positions.shape[1]),
                                     "files": [p.name for p in files]}
     manifest_path = directory / "export.json"
@@ -227,6 +209,40 @@ def _check_groups(traj: Trajectory, groups) -> list[str]:
         raise ValueError(f"groups must name body groups of the trajectory "
                          f"({sorted(traj.bodies)}), got {list(groups)}")
     return list(groups)
+
+
+def _saved_times(traj: Trajectory) -> np.ndarray:
+    t = np.asarray(traj.times, dtype=np.float64)
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError(f"traj.times must have shape (F,) with F >= 1, got {t.shape}")
+    if np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
+        raise ValueError("traj.times must be finite and strictly increasing")
+    return t
+
+
+def _finite_arrays(traj: Trajectory, name: str, t: np.ndarray) -> dict[str, np.ndarray]:
+    """The group's positions, centroids and (leaves) orientations in float64, refused when
+    a frame is non-finite."""
+    body = traj[name]
+    arrays = {"positions": np.asarray(body.positions, dtype=np.float64),
+              "centroids": np.asarray(body.centroids, dtype=np.float64)}
+    if body.orientations is not None:
+        arrays["orientations"] = np.asarray(body.orientations, dtype=np.float64)
+    for key, a in arrays.items():
+        bad = ~np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)
+        if bad.any():
+            raise ValueError(
+                f"traj[{name!r}].{key} is non-finite from t = {t[np.argmax(bad)]:.6g} s "
+                f"on ({traj.message or 'non-finite values'}); nothing to export")
+    return arrays
+
+
+def _interpolate64(times: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """:func:`aerodiff.tracks.interpolate` in float64, numpy in and out."""
+    with jax.enable_x64(True):
+        return np.asarray(interpolate(jnp.asarray(times, jnp.float64),
+                                      jnp.asarray(values, jnp.float64),
+                                      jnp.asarray(at, jnp.float64)))
 
 
 def _continuous(q: np.ndarray) -> np.ndarray:
@@ -288,13 +304,17 @@ def _rotation_matrix(q: np.ndarray) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True)
+class _LeafMeshes:
+    vertices: np.ndarray  # (K, L, V, 3), output frame
+    triangles: np.ndarray  # (T, 3)
+    mesh: np.ndarray  # (L, V, 3) body frame
+
+
+@dataclasses.dataclass(frozen=True)
 class _GroupData:
-    leaves: bool
     positions: np.ndarray  # (K, B, 3), output frame
     orientations: np.ndarray  # (K, B, 4) (w, x, y, z), output frame
-    vertices: np.ndarray | None  # (K, L, V, 3)
-    triangles: np.ndarray | None  # (T, 3)
-    mesh: np.ndarray | None  # (L, V, 3) body frame
+    leaves: _LeafMeshes | None  # None for particles
 
 
 def _group_data(name: str, fr: Frames, shape, up: str, triangles) -> _GroupData:
@@ -302,33 +322,56 @@ def _group_data(name: str, fr: Frames, shape, up: str, triangles) -> _GroupData:
     if fr.orientations is None:  # particles: identity rotations
         q = np.zeros(positions.shape[:-1] + (4,))
         q[..., 0] = 1.0
-        return _GroupData(False, positions, q, None, None, None)
+        return _GroupData(positions, q, None)
     vertices = _to_up(fr.positions, up)
     q = _quat_to_up(fr.orientations, up)
     # The template: the first frame's vertices in each leaf's body frame, R(q0)^T (x0 - c0).
     mesh = np.einsum("lji,lvj->lvi", _rotation_matrix(q[0]), vertices[0] - positions[0][:, None])
-    tris = _triangles(name, triangles, int(shape[-2]))
-    return _GroupData(True, positions, q, vertices, tris, mesh)
+    tris = leaf_triangles(triangles, name, int(shape[-2]))
+    return _GroupData(positions, q, _LeafMeshes(vertices, tris, mesh))
 
 
-def _triangles(name: str, triangles, n_vertices: int) -> np.ndarray:
+def leaf_triangles(triangles, group: str, n_vertices: int,
+                   caller: str = "export") -> np.ndarray:
+    """The mesh (T, 3) of the leaves of ``group``, as int64 vertex indices in
+    [0, ``n_vertices``): one rule for exports and pictures.
+
+    Arguments:
+        triangles: the :class:`~aerodiff.Scene` that was simulated or a dict of its body
+            groups (the group's :class:`~aerodiff.Leaves` give the mesh), a dict
+            group -> (T, 3) indices, the :class:`~aerodiff.Leaves` themselves, (T, 3) indices,
+            or None: the six triangles of :func:`~aerodiff.leaf_template`, for leaves of its
+            7 vertices.
+        group: the body group's name. ``n_vertices``: vertices per leaf (V of the positions
+            (F, L, V, 3)). ``caller``: the function named in error messages.
+
+    Raises:
+        ValueError: no triangles for leaves of another vertex count than the template's,
+            a Scene or dict without ``group``, or indices that are not (T, 3) integers in range.
+    """
+    from .body.leaves import Leaves, leaf_template
+
     if triangles is None:
-        from .body.leaves import leaf_template
-
         verts, tris = leaf_template()
         if n_vertices != len(verts):
             raise ValueError(
-                f"the leaves of {name!r} have {n_vertices} vertices, not the template's "
-                f"{len(verts)}: pass triangles= (the Scene that was simulated)")
+                f"{caller}: the leaves of {group!r} have {n_vertices} vertices, not the "
+                f"template's {len(verts)}: pass triangles= (the Scene that was simulated)")
         return np.asarray(tris, dtype=np.int64)
     bodies = getattr(triangles, "bodies", triangles)  # a Scene, or a mapping
-    if not isinstance(bodies, Mapping) or name not in bodies:
-        raise ValueError(f"triangles must be a Scene or a dict with body group {name!r}")
-    tris = np.asarray(getattr(bodies[name], "triangles", bodies[name]))
-    if tris.ndim != 2 or tris.shape[1] != 3 or not np.issubdtype(tris.dtype, np.integer) \
+    if isinstance(bodies, Mapping):
+        if group not in bodies:
+            raise ValueError(f"{caller}: triangles must be a Scene or a dict with body group "
+                             f"{group!r}, got one with {sorted(bodies)}")
+        triangles = bodies[group]
+    if isinstance(triangles, Leaves):
+        triangles = triangles.triangles
+    tris = np.asarray(triangles)
+    if tris.ndim != 2 or tris.shape[0] == 0 or tris.shape[1] != 3 \
+            or not np.issubdtype(tris.dtype, np.integer) \
             or tris.min() < 0 or tris.max() >= n_vertices:
-        raise ValueError(f"triangles[{name!r}] must be (T, 3) vertex indices in "
-                         f"[0, {n_vertices}), got shape {tris.shape}")
+        raise ValueError(f"{caller}: triangles of {group!r} must be (T, 3) integer vertex "
+                         f"indices in [0, {n_vertices}), got shape {tris.shape}")
     return tris.astype(np.int64)
 
 
@@ -338,8 +381,9 @@ def _write_npz(path: Path, times, fps: float, up: str, data: _GroupData) -> Path
     arrays = {"times": times, "fps": np.float64(fps), "up": np.str_(up),
               "units": np.str_("m, s"), "positions": data.positions,
               "orientations": data.orientations}
-    if data.leaves:
-        arrays.update(vertices=data.vertices, triangles=data.triangles, mesh=data.mesh)
+    if data.leaves is not None:
+        arrays.update(vertices=data.leaves.vertices, triangles=data.leaves.triangles,
+                      mesh=data.leaves.mesh)
     np.savez_compressed(path, **arrays)
     return path
 
@@ -359,18 +403,18 @@ def _write_csv(directory: Path, name: str, times, data: _GroupData) -> list[Path
             for b in range(n_bodies):
                 writer.writerow([k, time, b, *map(_fmt, data.positions[k, b]),
                                  *map(_fmt, data.orientations[k, b])])
-    if not data.leaves:
+    if data.leaves is None:
         return [path]
+    vertices = data.leaves.vertices
     vpath = directory / f"{name}_vertices.csv"
-    n_verts = data.vertices.shape[2]
     with vpath.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["frame", "time", "body", "vertex", "x", "y", "z"])
         for k in range(n_frames):
             time = _fmt(times[k])
             for b in range(n_bodies):
-                for v in range(n_verts):
-                    writer.writerow([k, time, b, v, *map(_fmt, data.vertices[k, b, v])])
+                for v in range(vertices.shape[2]):
+                    writer.writerow([k, time, b, v, *map(_fmt, vertices[k, b, v])])
     return [path, vpath]
 
 
@@ -430,11 +474,33 @@ def _write_glb(g, path: Path, name: str, times, fps: float, up: str, data: _Grou
     doc = g.GLTF2(asset=g.Asset(version="2.0", generator=f"aerodiff {__version__}"))
     doc.asset.extras = {"units": "m, s", "up": up, "axes": _AXES[up], "fps": fps}
     blob = _Blob(g, doc)
-    colour = [0.45, 0.55, 0.15, 1.0] if data.leaves else [0.6, 0.5, 0.4, 1.0]
+    colour = [0.45, 0.55, 0.15, 1.0] if data.leaves is not None else [0.6, 0.5, 0.4, 1.0]
     doc.materials.append(g.Material(
         name=f"{name}_material", doubleSided=True,  # a leaf is seen from both faces
         pbrMetallicRoughness=g.PbrMetallicRoughness(baseColorFactor=colour,
                                                     metallicFactor=0.0, roughnessFactor=0.9)))
+    meshes = _glb_meshes(g, doc, blob, name, data, particle_size)
+    time_input = blob.add(times.astype(np.float32), "SCALAR", name=f"{name}_times")
+    animation = g.Animation(name=name)
+    children = [_glb_body(g, doc, blob, animation, time_input, f"{name}_{b:04d}", mesh,
+                          data.positions[:, b],
+                          None if data.leaves is None else data.orientations[:, b])
+                for b, mesh in enumerate(meshes)]
+    doc.nodes.append(g.Node(name=name, children=children))
+    doc.scenes.append(g.Scene(name=name, nodes=[len(doc.nodes) - 1]))
+    doc.scene = 0
+    doc.animations.append(animation)
+    raw = blob.bytes()
+    doc.buffers.append(g.Buffer(byteLength=len(raw)))
+    doc.set_binary_blob(raw)
+    doc.save_binary(str(path))
+    return path
+
+
+def _glb_meshes(g, doc, blob: _Blob, name: str, data: _GroupData,
+                particle_size: float) -> list[int]:
+    """The mesh index of each body: a leaf's own mesh in its body frame, or one shared
+    octahedron for particles."""
 
     def add_mesh(verts, tris, mesh_name):
         position = blob.add(verts.astype(np.float32), "VEC3", g.ARRAY_BUFFER)
@@ -446,39 +512,31 @@ def _write_glb(g, path: Path, name: str, times, fps: float, up: str, data: _Grou
         return len(doc.meshes) - 1
 
     n_bodies = data.positions.shape[1]
-    if not data.leaves:
-        octahedron = add_mesh(*_octahedron(particle_size), f"{name}_particle")
-    time_input = blob.add(times.astype(np.float32), "SCALAR", name=f"{name}_times")
-    animation = g.Animation(name=name)
-    xyzw = data.orientations[..., [1, 2, 3, 0]]  # glTF order
-    children = []
-    for b in range(n_bodies):
-        label = f"{name}_{b:04d}"
-        mesh = add_mesh(data.mesh[b], data.triangles, label) if data.leaves else octahedron
-        # The node's static transform is the first frame, for tools that ignore animation.
-        node = g.Node(name=label, mesh=mesh,
-                      translation=[float(v) for v in data.positions[0, b]])
-        if data.leaves:
-            node.rotation = [float(v) for v in xyzw[0, b]]
-        doc.nodes.append(node)
-        node_index = len(doc.nodes) - 1
-        children.append(node_index)
-        channels = [("translation", data.positions[:, b], "VEC3")]
-        if data.leaves:
-            channels.append(("rotation", xyzw[:, b], "VEC4"))
-        for path_name, values, kind in channels:
-            output = blob.add(values.astype(np.float32), kind, name=f"{label}_{path_name}")
-            animation.samplers.append(g.AnimationSampler(input=time_input, output=output,
-                                                         interpolation=g.ANIM_LINEAR))
-            animation.channels.append(g.AnimationChannel(
-                sampler=len(animation.samplers) - 1,
-                target=g.AnimationChannelTarget(node=node_index, path=path_name)))
-    doc.nodes.append(g.Node(name=name, children=children))
-    doc.scenes.append(g.Scene(name=name, nodes=[len(doc.nodes) - 1]))
-    doc.scene = 0
-    doc.animations.append(animation)
-    raw = blob.bytes()
-    doc.buffers.append(g.Buffer(byteLength=len(raw)))
-    doc.set_binary_blob(raw)
-    doc.save_binary(str(path))
-    return path
+    if data.leaves is None:
+        return [add_mesh(*_octahedron(particle_size), f"{name}_particle")] * n_bodies
+    leaves = data.leaves
+    return [add_mesh(leaves.mesh[b], leaves.triangles, f"{name}_{b:04d}")
+            for b in range(n_bodies)]
+
+
+def _glb_body(g, doc, blob: _Blob, animation, time_input: int, label: str, mesh: int,
+              positions: np.ndarray, orientations: np.ndarray | None) -> int:
+    """One body's node and its LINEAR animation channels: translation (K, 3) and, for a
+    leaf, rotation from quaternions (K, 4) (w, x, y, z). Returns the node's index."""
+    # The node's static transform is the first frame, for tools that ignore animation.
+    node = g.Node(name=label, mesh=mesh, translation=[float(v) for v in positions[0]])
+    channels = [("translation", positions, "VEC3")]
+    if orientations is not None:
+        xyzw = orientations[..., [1, 2, 3, 0]]  # glTF order
+        node.rotation = [float(v) for v in xyzw[0]]
+        channels.append(("rotation", xyzw, "VEC4"))
+    doc.nodes.append(node)
+    node_index = len(doc.nodes) - 1
+    for path_name, values, kind in channels:
+        output = blob.add(values.astype(np.float32), kind, name=f"{label}_{path_name}")
+        animation.samplers.append(g.AnimationSampler(input=time_input, output=output,
+                                                     interpolation=g.ANIM_LINEAR))
+        animation.channels.append(g.AnimationChannel(
+            sampler=len(animation.samplers) - 1,
+            target=g.AnimationChannelTarget(node=node_index, path=path_name)))
+    return node_index

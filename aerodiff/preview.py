@@ -18,20 +18,30 @@ import re
 import time
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
 from ._tracing import traced
 from .design import free, value_at
+from .flow.analysis import (
+    PlaneFrame,
+    check_extent,
+    default_extent,
+    inside,
+    plane_frame,
+    primitive_points,
+    seed_grid,
+    trace_streaks,
+)
+from .flow.field import Flow
+from .flow.primitives import LineVortex, SpiralVortex
+from .plot.glyphs import GLYPH_COLOURS, glyph_kind, glyph_label, turns_counter_clockwise
 from .scene import Scene
 from .scenes import stable_substeps
 from .sim import simulate
 
 _INDEX = re.compile(r"^(?P<name>[^\[\]]+)(\[(?P<index>[0-9, ]+)\])?$")
-
-# Incremented when the preview's simulation is traced (tests check that update() does not).
 
 
 def _parse(name: str) -> tuple[str, tuple[int, ...] | None]:
@@ -45,55 +55,24 @@ def _parse(name: str) -> tuple[str, tuple[int, ...] | None]:
 
 def _set(scene: Scene, paths, indices, values) -> Scene:
     """``scene`` with each parameter (or its indexed element) set to its slider value."""
-    old = tuple(value_at(scene, p) for p in paths)
+    old = tuple(jnp.asarray(value_at(scene, p)) for p in paths)
     new = []
     for o, idx, v in zip(old, indices, values, strict=True):
         v = jnp.asarray(v, o.dtype)
-        new.append(jnp.full(jnp.shape(o), v, o.dtype) if idx is None else
-                   jnp.asarray(o).at[idx].set(v))
+        new.append(jnp.full(o.shape, v, o.dtype) if idx is None else o.at[idx].set(v))
     return eqx.tree_at(lambda s: tuple(value_at(s, p) for p in paths), scene, replace=tuple(new))
 
 
 @eqx.filter_jit
 def _flow_lines(scene: Scene, paths, indices, values, base, e1, e2, seeds, extent, ds,
                 steps: int):
-    """Streamlines of the flow at t = 0 on a plane, traced from ``seeds`` (S, 2) both ways.
-
-    Returns (points (S, 2 steps + 1, 2) in plane coordinates, NaN once a line leaves
-    ``extent``, and the speed |v| (m/s) at each point).
-    """
+    """Streaks of the flow at t = 0 with the slider values set, from ``seeds`` (S, 2) both
+    ways (:func:`~aerodiff.flow.analysis.trace_streaks`: fixed shapes, so that a new value
+    never recompiles). Returns (points (S, 2 steps + 1, 2), NaN outside ``extent``, and the
+    speed |v| (m/s) at each point)."""
     traced("preview.streamlines")
     flow = _set(scene, paths, indices, values).flow
-    t = jnp.zeros((), base.dtype)
-
-    def velocity(p):
-        x = base[None, :] + p[:, :1] * e1[None, :] + p[:, 1:] * e2[None, :]
-        v = flow.velocity(x, t)
-        return jnp.stack([v @ e1, v @ e2], -1), jnp.linalg.norm(v, axis=-1)
-
-    def tangent(p):
-        vin, _ = velocity(p)
-        # the in-plane direction, zero (not NaN) at a stagnation point
-        n2 = jnp.sum(vin * vin, -1, keepdims=True)
-        return vin * jnp.where(n2 > 0, jax.lax.rsqrt(jnp.where(n2 > 0, n2, 1.0)), 0.0)
-
-    lo = jnp.stack([extent[0], extent[2]])[None, :]
-    hi = jnp.stack([extent[1], extent[3]])[None, :]
-
-    def trace(sign):
-        def step(carry, _):
-            p, inside = carry
-            mid = p + 0.5 * sign * ds * tangent(p)  # midpoint rule: curves without spiralling out
-            p = p + sign * ds * tangent(mid)
-            inside = inside & jnp.all((p >= lo) & (p <= hi), -1)
-            return (p, inside), jnp.where(inside[:, None], p, jnp.nan)
-
-        _, out = jax.lax.scan(step, (seeds, jnp.ones(seeds.shape[0], bool)), None, steps)
-        return jnp.swapaxes(out, 0, 1)  # (S, steps, 2)
-
-    points = jnp.concatenate([trace(-1.0)[:, ::-1], seeds[:, None], trace(1.0)], 1)
-    _, speed = velocity(jnp.nan_to_num(points).reshape(-1, 2))
-    return points, speed.reshape(points.shape[:2])
+    return trace_streaks(flow, base, e1, e2, seeds, extent, ds, steps)
 
 
 @eqx.filter_jit
@@ -178,10 +157,10 @@ class Preview:
         self._axes_idx = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}[projection]
 
         if streamlines:
-            self.figure, (self.ax_flow, self.ax_paths) = plt.subplots(1, 2, figsize=figsize)
+            self.figure, (ax_flow, self.ax_paths) = plt.subplots(1, 2, figsize=figsize)
         else:
             self.figure, self.ax_paths = plt.subplots(figsize=figsize)
-            self.ax_flow = None
+            ax_flow = None
         centroids = self._simulate(self.values)
         n = centroids.shape[1]
         import matplotlib
@@ -195,8 +174,9 @@ class Preview:
         self.ax_paths.set_ylabel(f"{projection[1]} (m)")
         self._centroids = centroids
         self._rescale()
-        if self.ax_flow is not None:
-            self._init_flow(plane, extent, density)
+        self._flow = (None if ax_flow is None else
+                      _FlowPanel(ax_flow, self._scene_at(self.values).flow, plane, extent,
+                                 density))
         self._update_flow()
         self._title()
 
@@ -226,106 +206,28 @@ class Preview:
             self.ax_paths.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
             self.ax_paths.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
 
-    def _init_flow(self, plane, extent, density: float):
-        from matplotlib.collections import LineCollection
+    @property
+    def ax_flow(self):
+        """The streamlines' Axes (None without streamlines)."""
+        return None if self._flow is None else self._flow.ax
 
-        from . import plot
-
-        self._base, self._e1, self._e2, labels = plot._plane_frame(plane)
-        self._n = np.cross(self._e1, self._e2)
-        flow = self._scene_at(self.values).flow
-        points = plot._primitive_points(flow, self._base, self._e1, self._e2, 0.0)
-        self.extent = (plot._default_extent(points, self._e1, self._e2) if extent is None
-                       else plot._check_extent(extent))
-        u0, u1, w0, w1 = self.extent
-        spacing = max(u1 - u0, w1 - w0) / max(4, round(16 * density))
-        gu = np.arange(u0 + spacing / 2, u1, spacing)
-        gw = np.arange(w0 + spacing / 2, w1, spacing)
-        uu, ww = np.meshgrid(gu, gw)
-        dtype = jnp.result_type(float)
-        self._seeds = jnp.asarray(np.stack([uu.ravel(), ww.ravel()], -1), dtype)
-        # each line runs 1.25 seed spacings either way: the field reads as evenly spaced streaks
-        self._line_steps, self._ds = 6, 1.25 * spacing / 6
-        self._stream = LineCollection([], cmap="viridis", linewidths=1.0, gid="streamlines",
-                                      zorder=2)
-        self.ax_flow.add_collection(self._stream)
-        self._arrows = None
-        self._glyphs: list = []
-        ax = self.ax_flow
-        ax.set_xlim(u0, u1)
-        ax.set_ylim(w0, w1)
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel(labels[0])
-        ax.set_ylabel(labels[1])
-        ax.set_title("streamlines at t = 0 (colour: speed)", fontsize="small")
-        self._spacing = spacing
+    @property
+    def extent(self):
+        """The streamlines' extent (u_min, u_max, w_min, w_max) in m (None without them)."""
+        return None if self._flow is None else self._flow.extent
 
     def _update_flow(self):
-        if self.ax_flow is None:
+        if self._flow is None:
             return
         dtype = jnp.result_type(float)
         vals = tuple(jnp.asarray(self.values[n], dtype) for n in self.names)
+        panel = self._flow
         pts, speed = _flow_lines(self.scene, self._paths, self._indices, vals,
-                                 *(jnp.asarray(v, dtype) for v in (self._base, self._e1,
-                                                                    self._e2)),
-                                 self._seeds, jnp.asarray(self.extent, dtype),
-                                 jnp.asarray(self._ds, dtype), self._line_steps)
-        pts, speed = np.asarray(pts), np.asarray(speed)
-        seg = np.stack([pts[:, :-1], pts[:, 1:]], 2).reshape(-1, 2, 2)
-        colour = 0.5 * (speed[:, :-1] + speed[:, 1:]).ravel()
-        keep = np.all(np.isfinite(seg), axis=(1, 2))
-        self._stream.set_segments(seg[keep])
-        self._stream.set_array(colour[keep])
-        top = float(np.percentile(colour[keep], 98)) if keep.any() else 1.0
-        self._stream.set_clim(0.0, top or 1.0)
-        # an arrow head on each line at its seed, in the direction of the flow
-        mid = self._line_steps
-        direction = np.nan_to_num(pts[:, mid + 1] - pts[:, mid])
-        norm = np.linalg.norm(direction, axis=-1, keepdims=True)
-        direction = np.where(norm > 0, direction / np.where(norm > 0, norm, 1.0), 0.0)
-        seeds = np.asarray(self._seeds)
-        if self._arrows is None:
-            self._arrows = self.ax_flow.quiver(
-                seeds[:, 0], seeds[:, 1], direction[:, 0], direction[:, 1], angles="xy",
-                scale_units="xy", scale=1.0 / (0.3 * self._spacing), pivot="mid", width=0.004,
-                headwidth=4, headlength=5, headaxislength=4.5, color="0.25", zorder=3,
-                gid="streamline-arrows")
-        else:
-            self._arrows.set_UVC(direction[:, 0], direction[:, 1])
-        self._draw_glyphs()
-
-    def _draw_glyphs(self):
-        """One marker per primitive where it meets the plane (sources, sinks, vortices and
-        doublets as in :func:`aerodiff.plot.streamlines`, lighter to draw)."""
-        from . import plot
-
-        for artist in self._glyphs:
-            artist.remove()
-        self._glyphs = []
-        flow = self._scene_at(self.values).flow
-        u0, u1, w0, w1 = self.extent
-        for name, k, g, p in plot._primitive_points(flow, self._base, self._e1, self._e2, 0.0):
-            uv = (float(p @ self._e1), float(p @ self._e2))
-            if not (u0 <= uv[0] <= u1 and w0 <= uv[1] <= w1):
-                continue
-            kind = plot._glyph_kind(g, k, 0.0)
-            base_kind = kind.removeprefix("point-")
-            if base_kind in ("vortex", "spiral"):
-                b = float(np.asarray(plot.evaluate(g.strength, 0.0))[k])
-                axis = np.asarray(g.line_geometry(0.0)[1], float)[k]
-                marker = (r"$\circlearrowleft$" if b * (axis @ self._n) >= 0
-                          else r"$\circlearrowright$")
-            else:
-                marker = {"source": r"$\oplus$", "sink": r"$\ominus$",
-                          "doublet": r"$\pm$"}.get(base_kind, "*")
-            colour = plot._GLYPH_COLOURS[base_kind]
-            gid = f"glyph:{kind}:{name}:{k}"
-            self._glyphs += self.ax_flow.plot(*uv, marker=marker, ms=16, color=colour,
-                                              gid=gid, zorder=6, linestyle="none")
-            text = name if g.size == 1 else f"{name}[{k}]"
-            self._glyphs.append(self.ax_flow.text(
-                uv[0] + 0.4 * self._spacing, uv[1] + 0.4 * self._spacing, text, fontsize=7,
-                color=colour, gid=gid, zorder=7, clip_on=True))
+                                 *panel.frame.arrays(dtype), jnp.asarray(panel.seeds, dtype),
+                                 jnp.asarray(panel.extent, dtype), jnp.asarray(panel.ds, dtype),
+                                 panel.steps)
+        panel.draw_streaks(np.asarray(pts), np.asarray(speed))
+        panel.draw_glyphs(self._scene_at(self.values).flow)
 
     def _title(self):
         text = ", ".join(f"{n} = {v:.3g}" for n, v in self.values.items())
@@ -402,6 +304,92 @@ class Preview:
         with self._output:
             self._output.clear_output(wait=True)
             display(self.figure)
+
+
+class _FlowPanel:
+    """The streamlines' Axes of a preview: streaks from a grid of seeds (a LineCollection
+    coloured by speed), an arrow head at each seed (a quiver) and a light marker per
+    primitive, all updated in place."""
+
+    def __init__(self, ax, flow: Flow, plane, extent, density: float):
+        from matplotlib.collections import LineCollection
+
+        self.ax = ax
+        self.frame: PlaneFrame = plane_frame(plane, "Preview")
+        self.extent = (default_extent(primitive_points(flow, self.frame, 0.0), self.frame)
+                       if extent is None else check_extent(extent, "Preview"))
+        u0, u1, w0, w1 = self.extent
+        self.spacing = max(u1 - u0, w1 - w0) / max(4, round(16 * density))
+        # in the tracer's dtype: the arrow heads sit where the streaks start
+        self.seeds = np.asarray(jnp.asarray(seed_grid(self.extent, self.spacing),
+                                            jnp.result_type(float)))
+        # each streak runs 1.25 seed spacings either way: the field reads as evenly spaced
+        self.steps, self.ds = 6, 1.25 * self.spacing / 6
+        self.stream = LineCollection([], cmap="viridis", linewidths=1.0, gid="streamlines",
+                                     zorder=2)
+        ax.add_collection(self.stream)
+        self.arrows = None
+        self.glyphs: list = []
+        ax.set_xlim(u0, u1)
+        ax.set_ylim(w0, w1)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(self.frame.labels[0])
+        ax.set_ylabel(self.frame.labels[1])
+        ax.set_title("streamlines at t = 0 (colour: speed)", fontsize="small")
+
+    def draw_streaks(self, pts: np.ndarray, speed: np.ndarray):
+        """The streaks (S, N, 2) as segments coloured by their mean speed (S, N), and an
+        arrow head at each seed in the direction of the flow."""
+        seg = np.stack([pts[:, :-1], pts[:, 1:]], 2).reshape(-1, 2, 2)
+        colour = 0.5 * (speed[:, :-1] + speed[:, 1:]).ravel()
+        keep = np.all(np.isfinite(seg), axis=(1, 2))
+        self.stream.set_segments(list(seg[keep]))
+        self.stream.set_array(colour[keep])
+        top = float(np.percentile(colour[keep], 98)) if keep.any() else 1.0
+        self.stream.set_clim(0.0, top or 1.0)
+        mid = self.steps
+        direction = np.nan_to_num(pts[:, mid + 1] - pts[:, mid])
+        norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+        direction = np.where(norm > 0, direction / np.where(norm > 0, norm, 1.0), 0.0)
+        if self.arrows is None:
+            self.arrows = self.ax.quiver(
+                self.seeds[:, 0], self.seeds[:, 1], direction[:, 0], direction[:, 1],
+                angles="xy", scale_units="xy", scale=1.0 / (0.3 * self.spacing), pivot="mid",
+                width=0.004, headwidth=4, headlength=5, headaxislength=4.5, color="0.25",
+                zorder=3, gid="streamline-arrows")
+        else:
+            self.arrows.set_UVC(direction[:, 0], direction[:, 1])
+
+    def draw_glyphs(self, flow: Flow):
+        """One marker per primitive where it meets the plane (sources, sinks, vortices and
+        doublets as in :func:`aerodiff.plot.streamlines`, lighter to draw), and its name."""
+        for artist in self.glyphs:
+            artist.remove()
+        self.glyphs = []
+        for point in primitive_points(flow, self.frame, 0.0):
+            uv = self.frame.coordinates(point.point)
+            if not inside(uv, self.extent):
+                continue
+            kind = glyph_kind(point.group, point.k, 0.0)
+            colour = GLYPH_COLOURS[kind.removeprefix("point-")]
+            gid = f"glyph:{kind}:{point.name}:{point.k}"
+            self.glyphs += self.ax.plot(*uv, marker=_marker(point, kind, self.frame.normal),
+                                        ms=16, color=colour, gid=gid, zorder=6,
+                                        linestyle="none")
+            self.glyphs.append(self.ax.text(
+                uv[0] + 0.4 * self.spacing, uv[1] + 0.4 * self.spacing, glyph_label(point),
+                fontsize=7, color=colour, gid=gid, zorder=7, clip_on=True))
+
+
+def _marker(point, kind: str, normal: np.ndarray) -> str:
+    """A mathtext marker: a circular arrow in a vortex's sense, a circled sign for a source
+    or a sink, a plus-minus for a doublet, a star otherwise."""
+    g = point.group
+    if isinstance(g, LineVortex | SpiralVortex):
+        ccw = turns_counter_clockwise(g, point.k, 0.0, normal)
+        return r"$\circlearrowleft$" if ccw else r"$\circlearrowright$"
+    return {"source": r"$\oplus$", "sink": r"$\ominus$",
+            "doublet": r"$\pm$"}.get(kind.removeprefix("point-"), "*")
 
 
 __all__ = ["Preview"]

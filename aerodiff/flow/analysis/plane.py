@@ -179,8 +179,9 @@ def plane_velocity(flow: Flow, base: Float[ArrayLike, " 3"], e1: Float[ArrayLike
     """The in-plane velocity (v . e1, v . e2) (..., 2) in m/s at plane points ``uv`` (..., 2),
     and the speed |v| (...) of the whole 3D velocity there (JAX, traceable)."""
     uv = jnp.asarray(uv)
+    e1, e2 = jnp.asarray(e1), jnp.asarray(e2)
     lead = (1,) * (uv.ndim - 1)
-    span = jnp.stack([jnp.asarray(e1), jnp.asarray(e2)])  # (2, 3)
-    x = jnp.reshape(jnp.asarray(base), lead + (3,)) + uv @ span
+    x = (jnp.reshape(jnp.asarray(base), lead + (3,)) + uv[..., :1] * jnp.reshape(e1, lead + (3,))
+         + uv[..., 1:] * jnp.reshape(e2, lead + (3,)))
     v = flow.velocity(x, t)
-    return v @ span.T, jnp.linalg.norm(v, axis=-1)
+    return jnp.stack([v @ e1, v @ e2], -1), jnp.linalg.norm(v, axis=-1)
