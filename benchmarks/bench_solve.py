@@ -40,9 +40,9 @@ def _success(problem, scene) -> float:
 
 
 def _stride(settings) -> int:
-    from aerodiff.design.solve import _frame_stride
+    from aerodiff.design.program import frame_stride
 
-    return _frame_stride(round(settings.t1 / settings.dt), settings.dt, 60.0)
+    return frame_stride(round(settings.t1 / settings.dt), settings.dt, 60.0)
 
 
 def run_aerodiff(problem, max_steps):
@@ -76,7 +76,7 @@ def run_scipy(problem, budget_s, goal, fd_step=1e-4):
     import scipy.optimize
 
     import aerodiff as ad
-    from aerodiff.design.targets import residual_vector
+    from aerodiff.design import residual_vector
 
     s = problem.settings
     free, scene, targets = problem.free, problem.scene, problem.targets

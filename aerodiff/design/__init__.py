@@ -1,14 +1,18 @@
 """Inverse motion design: targets, free parameters and solve()."""
 
-from .free import FreeParameters as FreeParameters
-from .free import free as free
-from .free import value_at as value_at
+from .catalogue import value_at as value_at
+from .guardrails import DesignWarning as DesignWarning
+from .outcome import DesignResult as DesignResult
+from .outcome import Outcome as Outcome
+from .outcome import outcome_lines as outcome_lines
+from .outcome import success as success
+from .outcome import target_name as target_name
+from .parameters import FreeParameters as FreeParameters
+from .parameters import free as free
+from .program import SOLVERS as SOLVERS
 from .shadow import DEFAULT_SHADOW_RATE as DEFAULT_SHADOW_RATE
 from .shadow import shadow_trajectory as shadow_trajectory
-from .solve import SOLVERS as SOLVERS
-from .solve import DesignResult as DesignResult
-from .solve import Outcome as Outcome
-from .solve import solve as solve
+from .solver import solve as solve
 from .targets import AbstractTarget as AbstractTarget
 from .targets import Avoid as Avoid
 from .targets import Capture as Capture

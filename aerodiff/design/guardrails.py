@@ -2,8 +2,8 @@
 
 A solve whose target sits in the wrong place (a typo, centimetres taken for metres), whose
 free position nothing holds, or whose deadline no body can meet runs for minutes and then
-fails without saying why. These checks read concrete values only, in plain numpy (no
-tracing, no simulation: a few milliseconds on the built-in problems), and return messages,
+fails without saying why. These checks read concrete values only (no simulation; the
+model's own distances, each compiled once per region kind and shape), and return messages,
 full sentences that name the target by its label and the free parameter by its dotted name;
 :func:`warn` issues them as :class:`DesignWarning`. They say "probably": a deliberate design
 may trip one, and nothing here refuses a problem.
@@ -45,17 +45,24 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike
 
+from .._numerics import safe_norm
+from ..body.base import AbstractBody
 from ..body.leaves import Leaves
 from ..body.particles import Particles
-from ..geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
+from ..geometry import AbstractRegion, Box, Cylinder
 from ..scene import Scene
 from ..tracks import Track
-from .free import FreeParameters
+from .catalogue import LeafPath, field_name, is_times, value_at
+from .parameters import FreeParameters
+from .reparam import AbstractReparam
 from .targets import AbstractTarget, Avoid, Capture, Keyframe, Path
 
 FAR_FACTOR = 3.0
@@ -86,71 +93,51 @@ def _mps(v: float) -> str:
     return f"{v:.3g} m/s"
 
 
-def _as_targets(targets) -> list[AbstractTarget]:
+def _as_targets(targets: AbstractTarget | Sequence[AbstractTarget]) -> list[AbstractTarget]:
     return [targets] if isinstance(targets, AbstractTarget) else list(targets)
 
 
-# --- bodies and regions in numpy -----------------------------------------------------------
-# Eager jnp on small arrays compiles every operation for every new shape (a Disk's
-# signed_distance: 0.7 s), so the few formulas needed are written here in numpy; they are
-# those of aerodiff.geometry.
+# --- bodies and regions, concrete values ----------------------------------------------------
+# The distances are the model's own (the regions' signed_distance, safe_norm), compiled once
+# per region kind and shape: op-by-op evaluation would compile every operation instead.
 
 
-def initial_centroids(body) -> np.ndarray:
+@eqx.filter_jit
+def _signed_distance(region: AbstractRegion, x: Array) -> Array:
+    return region.signed_distance(x)
+
+
+_norm_jit = jax.jit(safe_norm)
+
+
+def _norm(v: ArrayLike) -> np.ndarray:
+    """|v| along the last axis, m (concrete values in, numpy out)."""
+    return np.asarray(_norm_jit(jnp.asarray(v)), float)
+
+
+def initial_centroids(body: AbstractBody) -> np.ndarray:
     """The bodies' initial centroids (B, 3), m: particle positions, leaves' centres of mass."""
     if isinstance(body, Particles):
         return np.asarray(body.positions, float)
     if isinstance(body, Leaves):
         m = np.asarray(body.masses, float)[..., None]
         return np.sum(m * np.asarray(body.positions, float), 1) / np.sum(m, 1)
-    x, v = (np.asarray(a) for a in body.initial_state())  # (3, *S), any other body kind
-    return np.asarray(body.frames(x[None], v[None])["centroids"][0], float)
+    x, v = (jnp.asarray(a)[None] for a in body.initial_state())  # (1, 3, *S), any other kind
+    return np.asarray(body.frames(x, v)["centroids"][0], float)
 
 
-def _initial_speed(body) -> float:
+def _initial_speed(body: AbstractBody) -> float:
     """The largest initial speed of the group's mass points, m/s."""
     if isinstance(body, Particles | Leaves):
-        v = np.asarray(body.velocities, float)
-        return float(np.max(np.linalg.norm(v, axis=-1)))
-    v = np.asarray(body.initial_state()[1], float)  # (3, *S)
-    return float(np.max(np.linalg.norm(v, axis=0)))
+        return float(np.max(_norm(body.velocities)))
+    v = np.moveaxis(np.asarray(body.initial_state()[1], float), 0, -1)  # (*S, 3)
+    return float(np.max(_norm(v)))
 
 
-def _norm(v: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(v, axis=-1)
-
-
-def region_distance(region: AbstractRegion, x) -> np.ndarray:
+def region_distance(region: AbstractRegion, x: ArrayLike) -> np.ndarray:
     """Signed distance (m, negative inside) of points ``x`` (..., 3) to ``region``: the
-    region's ``signed_distance`` in numpy for the built-in regions (compiled otherwise)."""
-    x = np.asarray(x, float)
-    if isinstance(region, Point | Sphere):
-        size = region.tolerance if isinstance(region, Point) else region.radius
-        return _norm(x - np.asarray(region.centre, float)) - float(size)
-    if isinstance(region, Box):
-        lo, hi = np.asarray(region.lo, float), np.asarray(region.hi, float)
-        q = np.abs(x - 0.5 * (lo + hi)) - 0.5 * (hi - lo)
-        return _norm(np.maximum(q, 0.0)) + np.minimum(np.max(q, -1), 0.0)
-    if isinstance(region, Disk):
-        a, half = np.asarray(region.normal, float), 0.0  # a flat cylinder
-    elif isinstance(region, Cylinder):
-        axis = np.asarray(region.axis, float)
-        half = 0.5 * float(np.linalg.norm(axis))
-        a = axis / (2.0 * half)
-    else:
-        return np.asarray(_signed_distance(region, x), float)
-    d = x - np.asarray(region.centre, float)
-    s = d @ a
-    radial = _norm(d - s[..., None] * a[None]) - float(region.radius)
-    # a Cylinder spans s in [0, length] from its centre, a Disk is its plane
-    along = np.abs(s - half) - half if isinstance(region, Cylinder) else np.abs(s)
-    q = np.stack([radial, along], -1)
-    return _norm(np.maximum(q, 0.0)) + np.minimum(np.max(q, -1), 0.0)
-
-
-@eqx.filter_jit
-def _signed_distance(region, x):
-    return region.signed_distance(x)
+    region's own ``signed_distance`` on concrete values."""
+    return np.asarray(_signed_distance(region, jnp.asarray(x)), float)
 
 
 def region_points(region: AbstractRegion) -> np.ndarray:
@@ -158,21 +145,29 @@ def region_points(region: AbstractRegion) -> np.ndarray:
     kind, its ``centre`` if it has one."""
     if isinstance(region, Box):
         return np.stack([np.asarray(region.lo, float), np.asarray(region.hi, float)])
+    centre = getattr(region, "centre", None)
     if isinstance(region, Cylinder):
         c = np.asarray(region.centre, float)
         ends = np.stack([c, c + np.asarray(region.axis, float)])
-    elif hasattr(region, "centre"):
-        ends = np.asarray(region.centre, float)[None]
+    elif centre is not None:
+        ends = np.asarray(centre, float)[None]
     else:
         return np.zeros((0, 3))
     r = float(getattr(region, "radius", getattr(region, "tolerance", 0.0)))
     return np.concatenate([ends - r, ends + r])
 
 
+def _region(target: AbstractTarget) -> AbstractRegion | None:
+    """The region of a Keyframe, Capture or Avoid (None for a Path)."""
+    region = getattr(target, "region", None)
+    return region if isinstance(region, AbstractRegion) else None
+
+
 def _target_points(target: AbstractTarget) -> np.ndarray:
     if isinstance(target, Path):
         return np.asarray(target.points, float)
-    return region_points(target.region)
+    region = _region(target)
+    return np.zeros((0, 3)) if region is None else region_points(region)
 
 
 def _flow_centres(scene: Scene) -> np.ndarray:
@@ -193,7 +188,7 @@ def scene_size(scene: Scene, targets: Sequence[AbstractTarget] = ()) -> float:
     pts = [initial_centroids(b) for b in scene.bodies.values()]
     pts += [_flow_centres(scene)] + [_target_points(t) for t in _as_targets(targets)]
     pts = np.concatenate(pts)
-    return max(float(np.linalg.norm(pts.max(0) - pts.min(0))), MIN_SIZE)
+    return max(float(_norm(pts.max(0) - pts.min(0))), MIN_SIZE)
 
 
 def _selected(scene: Scene, target: AbstractTarget) -> np.ndarray | None:
@@ -214,7 +209,10 @@ def _goal_distance(target: AbstractTarget, x: np.ndarray) -> np.ndarray:
     if isinstance(target, Path):
         d = _norm(x[:, None, :] - np.asarray(target.points, float)[None]) - target.tolerance
         return np.maximum(d.min(1), 0.0)
-    return np.maximum(region_distance(target.region, x), 0.0)
+    region = _region(target)
+    if region is None:  # a target of another kind: no goal to measure
+        return np.zeros(x.shape[0])
+    return np.maximum(region_distance(region, x), 0.0)
 
 
 # --- the checks ----------------------------------------------------------------------------
@@ -243,32 +241,24 @@ def far_targets(scene: Scene, targets: Sequence[AbstractTarget]) -> list[str]:
     return out
 
 
-def _leaf(scene: Scene, path):
-    obj = scene
-    for kind, name in path:
-        obj = getattr(obj, name) if kind == "attr" else obj[name]
-    return obj
-
-
-def _is_position(scene: Scene, path) -> bool:
+def _is_position(scene: Scene, path: LeafPath) -> bool:
     """Whether the scene's leaf at ``path`` (a free parameter's) is a position: its field
     is in POSITION_FIELDS (for a Track: the tracked field, its values, not its times)."""
-    field = path[-1][1]
-    if len(path) > 1 and isinstance(_leaf(scene, path[:-1]), Track):
-        if field == "times":
-            return False
-        field = path[-2][1]
-    return field in POSITION_FIELDS and np.shape(_leaf(scene, path))[-1:] == (3,)
+    if is_times(scene, path):
+        return False
+    return (field_name(scene, path) in POSITION_FIELDS
+            and np.shape(value_at(scene, path))[-1:] == (3,))
 
 
-def _positions(scene: Scene, free: FreeParameters):
+def _positions(scene: Scene, free: FreeParameters
+               ) -> Iterator[tuple[str, tuple[str, ...], tuple[LeafPath, ...], AbstractReparam]]:
     """(head name, tied names, paths, reparametrisation) of each free position."""
     for names, paths, p in zip(free.tied, free.paths, free.params, strict=True):
         if any(_is_position(scene, path) for path in paths):
             yield names[0], names, paths, p
 
 
-def _tie_text(names) -> str:
+def _tie_text(names: Sequence[str]) -> str:
     return f" (tied: {', '.join(names[1:])})" if len(names) > 1 else ""
 
 
@@ -295,7 +285,7 @@ def reach(speed: float, gravity: float, t: float) -> float:
     return speed * t + 0.5 * gravity * t * t
 
 
-def _deadlines(target: AbstractTarget, x: np.ndarray):
+def _deadlines(target: AbstractTarget, x: np.ndarray) -> Iterator[tuple[str, float, float]]:
     """(what, time, distance) of each timed goal of ``target`` for bodies at ``x``."""
     if isinstance(target, Keyframe):
         yield "its region", target.time, float(_goal_distance(target, x).min())
@@ -316,7 +306,7 @@ def unreachable_deadlines(scene: Scene, targets: Sequence[AbstractTarget],
     flow_speed = scene.flow.speed_bound()
     if not math.isfinite(flow_speed):
         return []
-    g = float(np.linalg.norm(np.asarray(scene.gravity, float)))
+    g = float(_norm(scene.gravity))
     out = []
     for target in _as_targets(targets):
         x = _selected(scene, target)
@@ -347,7 +337,7 @@ def before_solve(scene: Scene, targets: Sequence[AbstractTarget], free: FreePara
             + unreachable_deadlines(scene, targets, t1))
 
 
-def _displacement(a, b) -> float:
+def _displacement(a: ArrayLike, b: ArrayLike) -> float:
     """The largest distance (m) between corresponding points of two position arrays."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     return float(np.max(_norm(b - a))) if a.size else 0.0
@@ -360,7 +350,7 @@ def far_moves(initial_scene: Scene, solved_scene: Scene, targets: Sequence[Abstr
     size = None
     out = []
     for head, names, paths, _ in _positions(initial_scene, free):
-        moved = max(_displacement(_leaf(initial_scene, p), _leaf(solved_scene, p))
+        moved = max(_displacement(value_at(initial_scene, p), value_at(solved_scene, p))
                     for p in paths)
         size = scene_size(initial_scene, targets) if size is None else size
         if moved > FAR_FACTOR * size:

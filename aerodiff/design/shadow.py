@@ -16,12 +16,11 @@ so a change of the flow at the places and times the body passed moves it by what
 particle with a relaxation time of 1 / rate would feel. That is a smoothed, biased but
 stable sensitivity: it grows like a particle's (by factors of 1-10), whatever the leaf does.
 A small rate (slow relaxation) remembers the flow along a long stretch of the path; the
-default 1 1/s (1 s, a quarter of the cyclone bin's horizon) did best over four draws of
-the cyclone bin (``docs/architecture.md``).
+default, 1 1/s, is a relaxation time of a quarter of the cyclone bin's 4 s horizon, the rate
+that solved that problem best over four draws of its leaves.
 
 Targets see centroids only, so a shadow trajectory gives every target its exact value with
-the shadow's slope. :func:`~aerodiff.design.solve.solve` uses it with
-``gradients="shadow"``.
+the shadow's slope. :func:`~aerodiff.solve` uses it with ``gradients="shadow"``.
 """
 
 from __future__ import annotations
@@ -74,7 +73,9 @@ def shadow_trajectory(traj: Trajectory, flow: Flow, gravity: Float[Array, "3"],
         def step(carry, k, x_frames=x_frames, v_frames=v_frames):
             x, v = carry
             dt = h[k]
-            v_new = v + dt * (rate * (flow.velocity(x, times[k]) - v) + gravity[None])
+            # Flow.velocity's t is unannotated (inferred float); it takes a traced time
+            u = flow.velocity(x, times[k])  # pyright: ignore[reportArgumentType]
+            v_new = v + dt * (rate * (u - v) + gravity[None])
             # Forward values are the body's own; the corrections carry no derivatives.
             v_new = v_new + jax.lax.stop_gradient(v_frames[k] - v_new)
             x_new = x + dt * v_new

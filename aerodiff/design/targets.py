@@ -445,6 +445,41 @@ def _capturing(disk: Disk, a, b, valid, was_inside) -> Bool[Array, "S B"]:
     return _crossed_disk(disk, a, b, front_to_back=True) & ~was_inside & valid[:, None]
 
 
+def _shrunk(disk: Disk, margin: float) -> Disk:
+    """The mouth as a Capture with ``margin`` sees it: its radius less the margin."""
+    if not margin:
+        return disk
+    return eqx.tree_at(lambda d: d.radius, disk, disk.radius - margin)
+
+
+def _mouth_gap(disk: Disk, a: Array, b: Array) -> Float[Array, "S B"]:
+    """How far each segment a -> b is from one that passes through the mouth from its front
+    (m; 0 for a capturing one): its point nearest the plane must be within the radius, its
+    end on or behind the plane and its start in front of it (Capture's docstring)."""
+    ha, hb, p = _plane_crossing(disk, a, b)
+    excess = jnp.stack([jnp.maximum(disk.radial_distance(p) - disk.radius, 0.0),
+                        jnp.maximum(hb, 0.0)], -1)
+    return safe_norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)
+
+
+def _soft_min(gap: Array, keep: Array, tau: float) -> Float[Array, " B"]:
+    """-tau log sum exp(-gap / tau) over the kept segments (axis 0); a finite stand-in for
+    the others keeps the gradient clean."""
+    return -tau * jax.nn.logsumexp(jnp.where(keep, -gap / tau, -1e30), axis=0)
+
+
+def _entry_depth(disk: Disk, a: Array, b: Array, valid: Array, was_inside: Array,
+                 outside: Array) -> Float[Array, " B"]:
+    """Per body, the depth below the mouth (m) at which it went into the bin through its
+    wall: the segment from outside the bin to inside it that does not capture, before any
+    capture. Frames join up, so every later segment starts inside: there is at most one."""
+    hb = disk.height(b)
+    capturing = _capturing(disk, a, b, valid, was_inside)
+    entry = (outside & (hb < 0) & (disk.radial_distance(b) < disk.radius) & ~capturing
+             & (jnp.cumsum(capturing, axis=0) == 0))
+    return jnp.sum(jnp.where(entry, -hb, 0.0), axis=0)
+
+
 class Capture(AbstractTarget):
     """The selected bodies are caught by a bin by time ``by``.
 
@@ -490,13 +525,11 @@ class Capture(AbstractTarget):
     before any capture went in through the wall and is not captured (``met``). With
     ``entry_penalty`` > 0 its residual says so: only its segments up to its way in count,
     and it pays ``entry_penalty`` times the depth below the plane at which it went in (else
-    its nearest segment, just outside the rim, makes it look nearly captured). On the
-    cyclone bin a shadow-gradient solve of tumbling leaves without it lowered the loss from
-    62 to 6 while the leaves caught fell from 64 to 55 (a prototype solve from the particle
-    design); the built-in leaf problem uses 2.0 (its figures over instruction sets and seeds:
-    ``benchmarks/README.md``, "Robustness"). It hurt the exact-gradient
-    solve of particles (96% -> 45%), which the bin's wall targets serve better; see
-    ``docs/architecture.md``.
+    its nearest segment, just outside the rim, makes it look nearly captured). Set it where
+    a solve can lower the loss by sending bodies in through the wall, as a shadow-gradient
+    solve of tumbling leaves does (it then catches fewer leaves as the loss falls); the
+    built-in leaf problem uses 2.0. For particles solved with exact gradients, :class:`Avoid`
+    targets on the bin's wall serve better: the entry penalty makes those solves worse.
 
     Volume: captured when inside at ``by``; residual
     ``weight * goal_hinge(region.signed_distance(centroid(by)))``.
@@ -549,33 +582,19 @@ class Capture(AbstractTarget):
         if not isinstance(self.region, Disk):
             x = interpolate(traj.times, c, self.by)
             return self.weight * goal_hinge(self.region.signed_distance(x) + self.margin)
+        disk = _shrunk(self.region, self.margin)
         a, b, valid = _segments_to(traj.times, c, self.by)
-        disk = self._mouth(self.margin)
-        ha, hb, p = _plane_crossing(disk, a, b)
-        # How far the segment is from a capturing one: its point nearest the plane must be
-        # within the radius, its end on or behind the plane and its start in front of it.
-        excess = jnp.stack([jnp.maximum(disk.radial_distance(p) - disk.radius, 0.0),
-                            jnp.maximum(hb, 0.0)], -1)
-        gap = safe_norm(excess) + FRONT_PENALTY * jnp.maximum(-ha, 0.0)  # (S, B)
-        tau = self.softness
-        # Segments after the deadline drop out; a finite stand-in keeps the gradient clean.
+        gap = _mouth_gap(disk, a, b)
+        # Segments after the deadline drop out.
         keep = valid[:, None]
-        if self.entry_penalty:
-            # Nor do the segments after the body was in the bin (the first always counts: a
-            # body that starts in the bin is scored by it).
-            was_inside = _was_inside(disk, a)
-            outside = keep & ~was_inside
-            keep = outside.at[0].set(valid[0])
-        soft_min = -tau * jax.nn.logsumexp(jnp.where(keep, -gap / tau, -1e30), axis=0)
         if not self.entry_penalty:
-            return self.weight * goal_hinge(soft_min)
-        # The way in through the wall: a segment from outside the bin to inside it that does
-        # not capture, before any capture. Frames join up, so every later segment starts
-        # inside: there is at most one.
-        capturing = _capturing(disk, a, b, valid, was_inside)
-        entry = (outside & (hb < 0) & (disk.radial_distance(b) < disk.radius) & ~capturing
-                 & (jnp.cumsum(capturing, axis=0) == 0))
-        depth = jnp.sum(jnp.where(entry, -hb, 0.0), axis=0)
+            return self.weight * goal_hinge(_soft_min(gap, keep, self.softness))
+        # Nor do the segments after the body was in the bin (the first always counts: a body
+        # that starts in the bin is scored by it).
+        was_inside = _was_inside(disk, a)
+        outside = keep & ~was_inside
+        soft_min = _soft_min(gap, outside.at[0].set(valid[0]), self.softness)
+        depth = _entry_depth(disk, a, b, valid, was_inside, outside)
         return self.weight * goal_hinge(soft_min + self.entry_penalty * depth)
 
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
@@ -590,16 +609,10 @@ class Capture(AbstractTarget):
             x = interpolate(traj.times, c, self.by)
             return self.region.signed_distance(x) <= -margin if margin else \
                 self.region.contains(x)
-        disk = self._mouth(margin)
+        disk = _shrunk(self.region, margin)
         a, b, valid = _segments_to(traj.times, c, self.by)
         was_inside = _was_inside(disk, a)
         return jnp.any(_capturing(disk, a, b, valid, was_inside), axis=0)
-
-    def _mouth(self, margin: float) -> Disk:
-        """The mouth as the residual sees it: its radius less ``margin``."""
-        if not margin:
-            return self.region
-        return eqx.tree_at(lambda d: d.radius, self.region, self.region.radius - margin)
 
 
 class Avoid(AbstractTarget):

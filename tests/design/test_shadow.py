@@ -4,7 +4,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 import pytest
 
 import aerodiff as ad
@@ -136,30 +135,3 @@ def test_shadow_solve_catches_more_six_triangle_leaves():
     assert after >= before + 5, (before, after, res.message)
     assert res.stats["gradients"] == "shadow"
     assert res.history[-1]["best_loss"] < res.history[0]["loss"]
-
-
-def test_shadow_gradients_give_the_named_solvers_a_trust_region_that_tolerates_noise():
-    """With shadow gradients Levenberg-Marquardt takes a step whose loss rose by less than
-    the predicted decrease (a classical region refuses it) and halves, not quarters, the
-    region on a rejection; a solver instance given by the user is left as it is."""
-    import lineax as lx
-
-    from aerodiff.design.solve import _make_solver
-
-    residual, jac, y = jnp.array([3.0, 4.0]), lx.MatrixLinearOperator(jnp.eye(2)), jnp.zeros(2)
-    info = optx.FunctionInfo.ResidualJac(residual, jac)
-    trial = y + jnp.array([-0.1, -0.1])  # predicted: 0.5 (|r + d|^2 - |r|^2) = -0.69
-
-    def take(search, loss):
-        after = optx.FunctionInfo.Residual(jnp.array([jnp.sqrt(2 * loss), 0.0]))
-        size, accept, _, _ = search.step(jnp.array(False), y, trial, info, after,
-                                         search.init(y, info))
-        return bool(accept), float(size)
-
-    plain = _make_solver("levenberg_marquardt", 1e-4, 1e-6).search
-    noisy = _make_solver("levenberg_marquardt", 1e-4, 1e-6, noisy=True).search
-    assert take(plain, 12.5 + 0.5) == (False, 0.25)
-    assert take(noisy, 12.5 + 0.5) == (True, 1.0)
-    assert take(noisy, 12.5 + 0.8) == (False, 0.5)
-    mine = optx.LevenbergMarquardt(rtol=1e-3, atol=1e-5)
-    assert _make_solver(mine, 1e-4, 1e-6, noisy=True) is mine

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import aerodiff as ad
-from aerodiff.design.free import free
+from aerodiff.design import free
 
 
 def make_scene():

@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 import aerodiff as ad
-from aerodiff.design.free import free
-from aerodiff.design.solve import Outcome, solve
+from aerodiff.design import Outcome, free, residual_vector, solve
 from aerodiff.design.targets import Capture, Keyframe
 
 T1, DT = 0.5, 1 / 120
@@ -49,9 +48,25 @@ def test_solved_wind_is_near_the_closed_form(wind_solve):
     assert 0.7 - 0.05 <= travel <= 1.3 + 0.05
 
 
+def test_the_returned_design_is_the_best_evaluated_one(wind_solve):
+    """The design that comes back has the loss of the best iterate in the history (the
+    most bodies met, then the lowest loss), no worse than the initial design's."""
+    scene, target, result = wind_solve
+    traj = ad.simulate(result.scene, T1, DT, save_every=2)  # 60 frames per second
+    r = np.asarray(residual_vector([target], traj))
+    loss = 0.5 * float(np.sum(r * r))
+    best = max(result.history, key=lambda e: (e["met"][0], -e["loss"]))
+    np.testing.assert_allclose(loss, best["loss"], rtol=1e-4, atol=1e-9)
+    assert result.stats["best_loss"] == best["loss"] == result.history[-1]["best_loss"]
+    initial = ad.simulate(scene, T1, DT, save_every=2)
+    r0 = np.asarray(residual_vector([target], initial))
+    np.testing.assert_allclose(result.history[0]["loss"], 0.5 * float(np.sum(r0 * r0)),
+                               rtol=1e-4)
+    assert loss < result.history[0]["loss"]
+
+
 def test_history_and_stats(wind_solve):
     _, _, result = wind_solve
-    assert result.history[-1]["best_loss"] < result.history[0]["loss"]
     for key in ("iterations", "seconds", "first_step_s", "jac", "residuals", "free_values"):
         assert key in result.stats
     assert result.stats["free_values"] == 3

@@ -1,0 +1,251 @@
+"""solve(): find the free flow parameters that put the bodies on their targets.
+
+A solve checks its arguments (:mod:`~aerodiff.design.arguments`), warns about a problem that
+is probably set up wrong (:mod:`~aerodiff.design.guardrails`), compiles one solver step on
+the targets' residuals (:mod:`~aerodiff.design.program`), takes steps while keeping the best
+design (:mod:`~aerodiff.design.loop`) and judges that design against the initial one by
+simulating both with the same program (:mod:`~aerodiff.design.outcome`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from typing import Any, cast
+
+import numpy as np
+import optimistix as optx
+
+from .._output import say
+from ..scene import Scene
+from ..sim import Checkpoint, Trajectory
+from . import guardrails
+from .arguments import check_arguments
+from .loop import Goals, Steps, run_steps
+from .outcome import DesignResult, Outcome, judge, outcome_lines, success, target_name
+from .parameters import FreeParameters
+from .program import (
+    Simulation,
+    StepProgram,
+    frame_stride,
+    make_solver,
+    residual_function,
+    stack_members,
+    step_program,
+    with_bodies,
+)
+from .shadow import DEFAULT_SHADOW_RATE
+from .targets import AbstractTarget, Avoid, report
+
+
+def solve(
+    scene: Scene,
+    targets: Sequence[AbstractTarget],
+    free: FreeParameters,
+    t1: float,
+    dt: float,
+    *,
+    solver: str | optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser = "levenberg_marquardt",
+    rtol: float = 1e-4,
+    atol: float = 1e-6,
+    max_steps: int = 40,
+    substeps: int = 1,
+    frame_rate: float = 60.0,
+    checkpoint: str = "nested",
+    regularisation: float = 0.0,
+    jac: str = "auto",
+    gradients: str = "exact",
+    shadow_rate: float = DEFAULT_SHADOW_RATE,
+    ensemble: Sequence[dict] | None = None,
+    holdout: dict | None = None,
+    patience: int = 8,
+    goals: Sequence[int] | None = None,
+    goal_fraction: float = 1.0,
+    verbose: bool = True,
+    callback: Callable[..., Any] | None = None,
+) -> DesignResult:
+    """Solve for the free parameters so that the bodies meet their targets.
+
+    Arguments:
+        scene: the initial design (:class:`~aerodiff.Scene`).
+        targets: :mod:`~aerodiff.design.targets` (Keyframe, Path, Capture, Avoid).
+        free: which parameters may change, from :func:`~aerodiff.free`.
+        t1, dt: simulated span and step in s (as for :func:`~aerodiff.simulate`).
+        solver: ``"levenberg_marquardt"`` (default), ``"gauss_newton"``, ``"dogleg"``
+            (least squares), ``"bfgs"``, ``"nonlinear_cg"`` (minimise 0.5 |r|^2), or an
+            optimistix solver instance.
+        rtol, atol: the solver's tolerances; max_steps: its iteration limit.
+        substeps, checkpoint: as for :func:`~aerodiff.simulate`.
+        frame_rate: frames per second at which targets see the bodies.
+        regularisation: weight of the pull toward the initial design (dimensionless).
+        jac: ``"fwd"``, ``"bwd"`` or ``"auto"`` (forward mode when there are fewer free
+            parameters than residuals) for least-squares solvers.
+        gradients: ``"exact"`` (default): the derivatives of the simulation itself;
+            ``"shadow"``: each body's centroid keeps its simulated value but takes the
+            derivatives of a point particle with drag rate ``shadow_rate`` (1/s) moving along
+            its path (:mod:`~aerodiff.design.shadow`). Use it for six-triangle leaves, whose
+            tumbling flight makes exact derivatives grow by orders of magnitude over
+            seconds (chaos) and useless to the solver; particles rarely need it. The loss
+            of such bodies is noisy at every scale, so with shadow gradients the named
+            trust-region solvers (``"levenberg_marquardt"``, ``"dogleg"``) accept steps
+            that raise it by up to their predicted decrease
+            (:data:`~aerodiff.design.program.NOISY_TRUST_REGION`). Shadow particles see the
+            flow and gravity, so only those may be free.
+        shadow_rate: the shadow particles' drag rate in 1/s (> 0), default 1.
+        ensemble: optional list of alternative ``bodies`` dicts (same groups and sizes as
+            ``scene.bodies``); the design is optimised over all of them at once.
+        holdout: an optional ``bodies`` dict not optimised on; the result reports how the
+            solved design does on it.
+        patience: stop as stalled after this many iterations without a better design.
+        goals: indices into ``targets`` of the targets that say whether a design succeeds
+            (None: all). Designs are ranked by the bodies meeting the goals, then by the
+            loss; the others only shape the solve (e.g. a bin's wall).
+        goal_fraction: the fraction of bodies (0 < f <= 1) that must meet each goal for the
+            design to count as solved (``result.successful``); default 1, every body.
+        verbose: print one line per iteration.
+        callback: called after every iteration with keyword arguments ``step``, ``loss``,
+            ``best_loss``, ``met``, ``parameters`` (e.g. a notebook progress bar).
+
+    Returns:
+        A :class:`~aerodiff.DesignResult`. Never raises for a failed or interrupted solve:
+        the best design evaluated so far is returned with an honest ``result``. The best
+        design is never worse on the goals than the initial one: when no evaluated design
+        beats it, the initial design comes back as :attr:`~aerodiff.Outcome.no_improvement`.
+    """
+    args = check_arguments(
+        scene, targets, free, t1, jac=jac, gradients=gradients, shadow_rate=shadow_rate,
+        max_steps=max_steps, rtol=rtol, atol=atol, regularisation=regularisation, goals=goals,
+        goal_fraction=goal_fraction, patience=patience, callback=callback,
+        frame_rate=frame_rate, holdout=holdout, ensemble=ensemble)
+    opt = make_solver(solver, rtol, atol, noisy=gradients == "shadow")
+    warned = guardrails.before_solve(scene, args.targets, free, t1)
+    guardrails.warn(warned, stacklevel=2)
+    sim = Simulation(t1, dt, frame_stride(round(t1 / dt), dt, args.frame_rate), substeps,
+                     cast(Checkpoint, checkpoint),  # the simulator checks it
+                     stack_members([scene.bodies, *args.ensemble]) if args.ensemble else None)
+    # the initial design must be simulable at this step: it is refused early with the
+    # simulator's message
+    initial = sim.judged(scene, first=True)
+    problem = _Problem(scene, args.targets, free, sim, initial, report(args.targets, initial),
+                       args.goals, goal_fraction, type(opt).__name__, gradients)
+    residuals = residual_function(args.targets, free, sim, gradients, args.shadow_rate,
+                                  regularisation)
+    program = step_program(opt, residuals, free, scene, jac)
+    ranked = Goals(args.goals, [t.met(initial).shape[0] * sim.count for t in args.targets],
+                   [target_name(t) for t in args.targets])
+    if verbose:
+        say(_opening_line(problem, program, ranked, max_steps))
+    steps = run_steps(program, scene, free, ranked, max_steps=max_steps, patience=patience,
+                      verbose=verbose, callback=callback)
+    result = _result(problem, program, steps, args.holdout, args.ensemble, warned)
+    if verbose:
+        _closing_lines(result)
+    return result
+
+
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    """A solve's problem: the initial design, how it is simulated, solved and judged."""
+
+    scene: Scene
+    targets: list[AbstractTarget]
+    free: FreeParameters
+    sim: Simulation
+    initial: Trajectory
+    initial_report: list[dict[str, Any]]
+    goals: list[int]
+    goal_fraction: float
+    solver: str
+    gradients: str
+
+    def report_on(self, scene: Scene, bodies: dict[str, Any]) -> list[dict[str, Any]]:
+        """The report of ``scene`` with other ``bodies``, judged like the design."""
+        return report(self.targets, self.sim.judged(with_bodies(scene, bodies)))
+
+
+def _opening_line(problem: _Problem, program: StepProgram, goals: Goals,
+                  max_steps: int) -> str:
+    free = problem.free
+    margined = any(getattr(t, "margin", 0.0) and not isinstance(t, Avoid)
+                   for t in problem.targets)
+    return (f"solve: {free.size} free values ({', '.join(free.names)}), "
+            f"{program.n_residuals} residuals, {problem.solver} (jac={program.jac_mode}, "
+            f"{problem.gradients} gradients), up to {max_steps} steps; goals: "
+            + ", ".join(goals.names[i] for i in goals.indices)
+            + ("; the steps count bodies within each target's margin" if margined else "")
+            + "; compiling the first step ...")
+
+
+def _result(problem: _Problem, program: StepProgram, steps: Steps, holdout: dict[str, Any] | None,
+            ensemble: list[dict[str, Any]], warned: list[str]) -> DesignResult:
+    """The result of the steps: the best design simulated again and judged against the
+    initial one (the initial design itself when it is no improvement), its reports on the
+    held-out bodies and on each draw, the guardrails' warnings after the solve."""
+    p = problem
+    best_y, solved = steps.best_y, p.free.apply(p.scene, steps.best_y)
+    final = p.sim.judged(solved)
+    final_report = report(p.targets, final)
+    before = success(p.initial_report, p.goals)
+    # the solve's best can do worse than the initial design when simulated again (a chaotic
+    # flight going another way): it is then no improvement
+    after = max(success(final_report, p.goals), before)
+    outcome = judge(steps.outcome, after > before, after, p.goal_fraction)
+    if outcome is Outcome.no_improvement:  # the initial design itself comes back
+        best_y, solved, final, final_report = p.free.initial(), p.scene, p.initial, \
+            p.initial_report
+    moved = guardrails.after_solve(p.scene, solved, p.targets, p.free)
+    guardrails.warn(moved, stacklevel=3)  # at the line that called solve()
+    holdout_report = p.report_on(solved, holdout) if holdout is not None else None
+    # the spread over the draws the design was solved on, where there are several
+    members_after = [success(p.report_on(solved, m), p.goals) for m in ensemble]
+    history = steps.history
+    iterations = len(history)
+    first = steps.first_step_s
+    stats = {
+        "iterations": iterations,
+        "free_values": p.free.size,
+        "residuals": program.n_residuals,
+        "jac": program.jac_mode,
+        "gradients": p.gradients,
+        "solver": p.solver,
+        "frame_rate": 1.0 / (p.sim.save_every * p.sim.dt),
+        "first_step_s": first,
+        "seconds": steps.seconds,
+        "seconds_per_iteration": ((steps.seconds - first) / (iterations - 1)
+                                  if iterations > 1 and first is not None else None),
+        "initial_loss": history[0]["loss"] if history else None,
+        "best_loss": steps.best_loss if math.isfinite(steps.best_loss) else None,
+        "warnings": warned + moved,
+        "goals": p.goals,
+        "goal_fraction": {"required": p.goal_fraction, "before": before, "after": after,
+                          "held_out": (success(holdout_report, p.goals)
+                                       if holdout_report is not None else None),
+                          "ensemble": members_after},
+    }
+    return DesignResult(
+        scene=solved,
+        parameters={k: np.asarray(v) for k, v in p.free.values(best_y).items()},
+        initial_parameters={k: np.asarray(v) for k, v in p.free.values(p.free.initial()).items()},
+        history=history,
+        report=final_report,
+        initial_report=p.initial_report,
+        holdout_report=holdout_report,
+        result=outcome,
+        stats=stats,
+        trajectory=final,
+        initial_trajectory=p.initial,
+    )
+
+
+def _closing_lines(result: DesignResult) -> None:
+    stats = result.stats
+    say(f"solve: {result.result.message} after {stats['iterations']} steps in "
+        f"{stats['seconds']:.1f} s")
+    for line in outcome_lines(result):
+        say("  " + line)
+    members_after = stats["goal_fraction"]["ensemble"]
+    if members_after:
+        spread = [stats["goal_fraction"]["after"], *members_after]
+        say(f"  the goals over the {len(spread)} draws solved on: "
+            f"{min(spread):.0%}-{max(spread):.0%} of the bodies")
