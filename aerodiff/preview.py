@@ -41,6 +41,7 @@ from .scene import Scene
 from .scenes import stable_substeps
 from .sim import simulate
 
+_VIEWS = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}
 _INDEX = re.compile(r"^(?P<name>[^\[\]]+)(\[(?P<index>[0-9, ]+)\])?$")
 
 
@@ -61,6 +62,27 @@ def _set(scene: Scene, paths, indices, values) -> Scene:
         v = jnp.asarray(v, o.dtype)
         new.append(jnp.full(o.shape, v, o.dtype) if idx is None else o.at[idx].set(v))
     return eqx.tree_at(lambda s: tuple(value_at(s, p) for p in paths), scene, replace=tuple(new))
+
+
+def _sliders(scene: Scene, params: dict[str, tuple[float, float]]):
+    """(leaf paths, element indices, bounds, start values) of the named parameters; a start
+    value is the parameter's (first) value in ``scene``, clipped to its range."""
+    parsed = [_parse(n) for n in params]
+    fp = free(scene, *dict.fromkeys(base for base, _ in parsed))
+    by_name = {n: paths[0] for n, paths in zip(fp.names, fp.paths, strict=True)}
+    paths = tuple(by_name[base] for base, _ in parsed)
+    indices = tuple(idx for _, idx in parsed)
+    bounds, values = {}, {}
+    for name, path, idx in zip(params, paths, indices, strict=True):
+        lo, hi = (float(b) for b in params[name])
+        if not lo < hi:
+            raise ValueError(f"Preview: {name}: the range must have lo < hi, "
+                             f"got {params[name]}")
+        current = np.asarray(value_at(scene, path))
+        v0 = float(current[idx] if idx is not None else current.ravel()[0])
+        bounds[name] = (lo, hi)
+        values[name] = float(np.clip(v0, lo, hi))
+    return paths, indices, bounds, values
 
 
 @eqx.filter_jit
@@ -119,66 +141,58 @@ class Preview:
                  substeps: int | None = None, plane="xy", extent=None, streamlines: bool = True,
                  projection: str = "xz", density: float = 0.7,
                  figsize=(11, 4.5)):
-        import matplotlib.pyplot as plt
-
         if not params:
             raise ValueError("Preview: give at least one parameter, e.g. "
                              "{'flow.cyclone.strength': (-10.0, 10.0)}")
         if group not in scene.bodies:
             raise ValueError(f"Preview: no body group {group!r}; the scene has "
                              f"{sorted(scene.bodies)}")
-        if projection not in ("xz", "xy", "yz"):
+        if projection not in _VIEWS:
             raise ValueError(f"Preview: projection must be 'xz', 'xy' or 'yz', got {projection!r}")
-        self.names = tuple(params)
-        parsed = [_parse(n) for n in self.names]
-        fp = free(scene, *dict.fromkeys(base for base, _ in parsed))
-        by_name = {n: paths[0] for n, paths in zip(fp.names, fp.paths, strict=True)}
-        self._paths = tuple(by_name[base] for base, _ in parsed)
-        self._indices = tuple(idx for _, idx in parsed)
-        self.bounds = {}
-        self.values = {}
-        for name, path, idx in zip(self.names, self._paths, self._indices, strict=True):
-            lo, hi = (float(b) for b in params[name])
-            if not lo < hi:
-                raise ValueError(f"Preview: {name}: the range must have lo < hi, "
-                                 f"got {params[name]}")
-            current = np.asarray(value_at(scene, path))
-            v0 = float(current[idx] if idx is not None else current.ravel()[0])
-            self.bounds[name] = (lo, hi)
-            self.values[name] = float(np.clip(v0, lo, hi))
         self.scene = scene
+        self.names = tuple(params)
+        self._paths, self._indices, self.bounds, self.values = _sliders(scene, params)
         self.group, self.t1, self.dt, self.save_every = group, t1, dt, save_every
-        if substeps is None:
-            corners = [self.values, {n: b[0] for n, b in self.bounds.items()},
-                       {n: b[1] for n, b in self.bounds.items()}]
-            substeps = max(stable_substeps(self._scene_at(c), dt) for c in corners)
-        self.substeps = substeps
+        self.substeps = self._stable_substeps(dt) if substeps is None else substeps
         self.projection = projection
-        self._axes_idx = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}[projection]
+        self._axes_idx = _VIEWS[projection]
+        import matplotlib.pyplot as plt
 
         if streamlines:
             self.figure, (ax_flow, self.ax_paths) = plt.subplots(1, 2, figsize=figsize)
         else:
             self.figure, self.ax_paths = plt.subplots(figsize=figsize)
             ax_flow = None
-        centroids = self._simulate(self.values)
-        n = centroids.shape[1]
-        import matplotlib
-
-        colours = matplotlib.colormaps["viridis"](np.linspace(0.0, 0.9, max(n, 1)))
-        i, j = self._axes_idx
-        self.lines = [self.ax_paths.plot(centroids[:, b, i], centroids[:, b, j], lw=0.8,
-                                         color=colours[b], gid=f"preview:{group}:{b}")[0]
-                      for b in range(n)]
-        self.ax_paths.set_xlabel(f"{projection[0]} (m)")
-        self.ax_paths.set_ylabel(f"{projection[1]} (m)")
-        self._centroids = centroids
+        self._centroids = self._simulate(self.values)
+        self.lines = self._draw_paths()
         self._rescale()
         self._flow = (None if ax_flow is None else
                       _FlowPanel(ax_flow, self._scene_at(self.values).flow, plane, extent,
                                  density))
         self._update_flow()
         self._title()
+
+    def _stable_substeps(self, dt: float) -> int:
+        """The fewest substeps stable with every parameter at its start, all at lo and all
+        at hi."""
+        corners = [self.values, {n: b[0] for n, b in self.bounds.items()},
+                   {n: b[1] for n, b in self.bounds.items()}]
+        return max(stable_substeps(self._scene_at(c), dt) for c in corners)
+
+    def _draw_paths(self) -> list:
+        """A line per body through its centroids, coloured as in
+        :func:`aerodiff.plot.trajectories`."""
+        from matplotlib import colormaps
+
+        n = self._centroids.shape[1]
+        colours = colormaps["viridis"](np.linspace(0.0, 0.9, max(n, 1)))
+        i, j = self._axes_idx
+        lines = [self.ax_paths.plot(self._centroids[:, b, i], self._centroids[:, b, j], lw=0.8,
+                                    color=colours[b], gid=f"preview:{self.group}:{b}")[0]
+                 for b in range(n)]
+        self.ax_paths.set_xlabel(f"{self.projection[0]} (m)")
+        self.ax_paths.set_ylabel(f"{self.projection[1]} (m)")
+        return lines
 
     def _scene_at(self, values: dict[str, float]) -> Scene:
         return _set(self.scene, self._paths, self._indices,

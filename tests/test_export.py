@@ -42,7 +42,8 @@ def scene():
 
 @pytest.fixture(scope="module")
 def traj(scene):
-    traj = ad.simulate(scene, t1=T1, dt=DT, save_every=SAVE_EVERY)
+    traj = ad.simulate(scene, t1=T1, dt=DT, save_every=SAVE_EVERY,
+                       substeps=ad.scenes.stable_substeps(scene, DT))
     assert bool(np.all(traj.finite))
     return traj
 
@@ -237,6 +238,26 @@ def test_template_topology_needs_seven_vertices(tmp_path):
         ex.export(odd_traj, tmp_path, formats=("npz",))
     paths = ex.export(odd_traj, tmp_path, formats=("npz",), triangles={"leaves": [[0, 1, 2]]})
     np.testing.assert_array_equal(np.load(paths[0])["triangles"], [[0, 1, 2]])
+
+
+def test_leaf_triangles_one_rule_for_every_way_of_naming_them(scene):
+    """A Scene, a dict of body groups, a dict of index arrays, the Leaves, (T, 3) indices and
+    None (the template for 7 vertices) name the same mesh; anything else is refused."""
+    template = np.asarray(ad.leaf_template()[1])
+    leaves = scene.bodies["leaves"]
+    for given in (None, scene, dict(scene.bodies), {"leaves": template}, leaves, template,
+                  template.tolist()):
+        tris = ex.leaf_triangles(given, "leaves", 7)
+        assert tris.dtype == np.int64
+        np.testing.assert_array_equal(tris, template)
+    with pytest.raises(ValueError, match="dict with body group 'leaves'"):
+        ex.leaf_triangles({"dust": template}, "leaves", 7)
+    with pytest.raises(ValueError, match=r"in \[0, 7\)"):
+        ex.leaf_triangles([[0, 1, 7]], "leaves", 7)
+    with pytest.raises(ValueError, match="integer vertex indices"):
+        ex.leaf_triangles(template.astype(float), "leaves", 7)
+    with pytest.raises(ValueError, match=r"plot: the leaves of 'leaves' have 5 vertices"):
+        ex.leaf_triangles(None, "leaves", 5, "plot")
 
 
 # --- NPZ and CSV ----------------------------------------------------------------------------
