@@ -114,12 +114,11 @@ def second_bin(body: str = "leaves", seed: int = 0, n: int = 100, small: bool = 
         targets=(ad.Capture("leaves", mouth, by=4.0, name="mouth",
                             margin=0.1 if leaves else 0.0),),
         free=free,
-        settings=scenes.Settings(t1=4.0, dt=dt, save_every=4, substeps=substeps),
-        options={"max_steps": 40, "goal_fraction": 0.95,
-                 **({"gradients": "shadow", "patience": 40} if leaves else {})},
+        settings=scenes.Settings(
+            t1=4.0, dt=dt, save_every=4, substeps=substeps, max_steps=40, goal_fraction=0.95,
+            ensemble=seeds, **({"gradients": "shadow", "patience": 40} if leaves else {})),
         holdout=make_bodies(n, seed + 1),
         ensemble=tuple(make_bodies(n, s) for s in seeds),
-        ensemble_seeds=seeds,
     )
     return problem, make_bodies
 

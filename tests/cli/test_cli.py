@@ -155,7 +155,7 @@ def test_bad_arguments_give_argparse_errors(argv, message):
 def test_help_and_default_scene():
     status, stdout, _ = run(["demo", "--help"])
     assert status == 0 and "--small" in stdout
-    parser, _ = cli._parsers()
+    parser, _ = cli.parsers()
     assert parser.parse_args(["demo"]).name == cli.DEFAULT_DEMO == "cyclone_bin"
 
 
@@ -169,7 +169,7 @@ def test_python_dash_m_aerodiff(monkeypatch, capsys):
 
 # --- the README's promises -----------------------------------------------------------------
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MAIN_JOB = "python3 -m pip install -e . && aerodiff demo"
 TEST_JOB = 'python3 -m pip install -e ".[test]" && python3 -m pytest'
 

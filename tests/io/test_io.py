@@ -465,7 +465,7 @@ def test_errors_are_value_errors_and_specs_are_checked_before_saving(tmp_path):
 def test_base_is_valid_and_the_particles_are_particles():
     problem = io.loads(BASE)
     assert isinstance(problem.scene["dust"], ad.Particles)
-    assert problem.holdout is None and problem.ensemble is None
+    assert problem.holdout is None and problem.ensemble == ()
     assert problem.scene.ground is None  # no [ground]: no ground
     np.testing.assert_array_equal(problem.scene.gravity, np.float32([0.0, 0.0, -9.81]))
     # a seeded random placement is a sample of the region with that seed
@@ -528,7 +528,7 @@ def test_to_spec_round_trips_a_python_scene(tmp_path):
     assert spec["free"]["scale"] == {"flow.wind.velocity": 2.0}
     loaded = io.load(io.save(io.from_spec(spec), tmp_path / "python.toml"))
     assert eqx.tree_equal(loaded.scene, scene)
-    assert eqx.tree_equal(loaded.targets, targets)
+    assert eqx.tree_equal(loaded.targets, tuple(targets))
     assert eqx.tree_equal(loaded.free, fp)
     assert eqx.tree_equal(loaded.holdout["dust"], held["dust"])
     # free in scene-file form, and SolveSettings
@@ -556,24 +556,22 @@ def test_to_spec_refuses_leaves_without_a_recipe_or_with_a_wrong_one():
                          ids=["path", "cyclone_bin-particles", "cyclone_bin-leaves"])
 def test_built_in_problem_saves_and_loads_back(tmp_path, name, size):
     p = ad.scenes.problem(name, small=True, **size)
-    saved = p.to_io()
-    loaded = io.load(io.save(saved, tmp_path / f"{name}.toml"))
-    assert loaded == saved
+    loaded = io.load(io.save(p, tmp_path / f"{name}.toml"))
+    assert loaded == p
     assert eqx.tree_equal(loaded.scene, p.scene)
-    assert eqx.tree_equal(loaded.targets, list(p.targets))
+    assert eqx.tree_equal(loaded.targets, p.targets)
     assert eqx.tree_equal(loaded.free.initial(), p.free.initial())
     assert eqx.tree_equal(loaded.free, p.free)
     assert eqx.tree_equal(loaded.holdout, p.holdout)
-    assert loaded.settings.substeps == p.settings.substeps
-    assert loaded.settings.max_steps == p.options["max_steps"]
+    assert loaded.settings == p.settings and loaded.goals == p.goals
     # the leaf problem's shadow gradients and wall-entry charge travel with the file
-    assert loaded.settings.gradients == p.options.get("gradients", "exact")
-    assert loaded.settings.solve_kwargs()["gradients"] == loaded.settings.gradients
+    assert loaded.settings.gradients == ("shadow" if size.get("body") == "leaves" else "exact")
+    assert loaded.solve_kwargs()["gradients"] == loaded.settings.gradients
     if name == "cyclone_bin":
         assert loaded.targets[0].entry_penalty == p.targets[0].entry_penalty
         assert (p.targets[0].entry_penalty > 0) == (size["body"] == "leaves")
     # a changed flow (as a solve gives) is written by with_solution
     group = "attractor" if name == "path" else "inhale"
     solved = eqx.tree_at(lambda s: s.flow.groups[group].strength, p.scene, jnp.array([-9.0]))
-    again = io.load(io.save(io.with_solution(saved, solved), tmp_path / "solved.toml"))
+    again = io.load(io.save(io.with_solution(p, solved), tmp_path / "solved.toml"))
     assert eqx.tree_equal(again.scene, solved)

@@ -7,6 +7,7 @@ import pytest
 
 import aerodiff as ad
 from aerodiff import scenes, sim
+from aerodiff.scenes import _registry as registry
 
 
 # Building leaves of a new count compiles Leaves.random's ops once: the tests use two counts.
@@ -43,7 +44,7 @@ def test_unknown_size_argument_is_refused():
 
 
 def test_adding_a_scene_is_one_function(monkeypatch):
-    monkeypatch.setattr(scenes, "_REGISTRY", dict(scenes._REGISTRY))
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
 
     @scenes.register
     def drop(n: int = 3, seed: int = 0, small: bool = False):

@@ -1,0 +1,85 @@
+"""The command's arguments: the parsers of ``aerodiff demo`` and ``aerodiff solve``, the
+default scene and the exit status of a design that is not solved."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .. import scenes
+from .._version import __version__
+
+# The scene `aerodiff demo` runs without a NAME: the paper's garbage bin, solved (inverse
+# design). Scenes that are design problems are solved by `demo`; `--forward` only simulates.
+DEFAULT_DEMO = "cyclone_bin"
+EXIT_NOT_SOLVED = 3  # the files are written, but the design does not meet its goals
+
+
+def parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
+    """The parser of the command line and that of `aerodiff demo` (for its own errors)."""
+    parser = argparse.ArgumentParser(
+        prog="aerodiff",
+        description="Differentiable Animation Aerodynamics (Wejchert & Haumann, SIGGRAPH 1991).",
+    )
+    parser.add_argument("--version", action="version", version=f"aerodiff {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    demo_parser = _add_demo(commands)
+    _add_solve(commands)
+    return parser, demo_parser
+
+
+def _add_demo(commands) -> argparse.ArgumentParser:
+    """``aerodiff demo [NAME] ...``."""
+    demo_parser = commands.add_parser(
+        "demo", help="solve or simulate a built-in scene and write pictures and a report",
+        description="Solve a built-in design problem (cyclone_bin, slide, path: write "
+        "trajectories.png before/after and report.json) or simulate a built-in scene (write "
+        "trajectories.png and summary.json).",
+    )
+    demo_parser.add_argument(
+        "name", nargs="?", default=DEFAULT_DEMO, metavar="NAME",
+        help=f"built-in scene: {', '.join(scenes.names())} (default {DEFAULT_DEMO})",
+    )
+    demo_parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                             help="output folder (default ./aerodiff-out/NAME)")
+    demo_parser.add_argument("--small", action="store_true",
+                             help="a small, quick version of the scene (the test size)")
+    demo_parser.add_argument("--seed", type=int, default=0, metavar="N",
+                             help="random seed of the scene's bodies (default 0)")
+    demo_parser.add_argument("--list", action="store_true", help="list the built-in scenes")
+    demo_parser.add_argument("--forward", action="store_true",
+                             help="only simulate a design problem's initial design, no solve")
+    demo_parser.add_argument("--no-animation", action="store_true",
+                             help="do not write animation.gif")
+    demo_parser.add_argument("--body", choices=["leaves", "particles"], default=None,
+                             help="six-triangle leaves or particle leaves (default: the "
+                             "scene's: leaves for cyclone_bin, particles for slide and path)")
+    return demo_parser
+
+
+def _add_solve(commands) -> None:
+    """``aerodiff solve SCENE.toml ...``."""
+    solve_parser = commands.add_parser(
+        "solve", help="solve a scene file's design problem; write the solved scene and a report",
+        description="Solve the design problem of a TOML scene file (see aerodiff.io); write "
+        "solved.toml, report.json and trajectories.png (before and after) into DIR. Exit "
+        "status 0: solved (the [solve] goals met by its goal_fraction of the bodies); "
+        f"{EXIT_NOT_SOLVED}: not solved (the best design is written); 2: bad arguments or "
+        "scene file.",
+    )
+    solve_parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="the scene file")
+    solve_parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                              help="output folder (default ./aerodiff-out/SCENE)")
+    solve_parser.add_argument("--ensemble", type=int, nargs="*", default=None, metavar="SEED",
+                              help="solve over the bodies redrawn from these seeds too (the "
+                              "file's [solve] ensemble; none given: none); a design that "
+                              "must hold for tumbling leaves wants one or two")
+    solve_parser.add_argument("--max-steps", type=int, default=None, metavar="N",
+                              help="solver iterations at most (default: the file's [solve])")
+    solve_parser.add_argument("--quiet", action="store_true",
+                              help="no progress, only the outcome")
+    solve_parser.add_argument("--export", type=Path, default=None, metavar="DIR",
+                              help="also write the solved design's trajectory for animation "
+                              "tools into DIR: NPZ, CSV and glTF (.glb, needs aerodiff[export])")
+    solve_parser.add_argument("--fps", type=float, default=24.0, metavar="FPS",
+                              help="frame rate of --export (default 24)")

@@ -1,0 +1,153 @@
+"""``aerodiff solve``: solve a scene file's design problem and write what it found."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from .. import export as trajectory_export
+from .. import io
+from .._output import say
+from .._problem import Problem, Settings
+from .._version import __version__
+from ..design import DesignResult
+from ..scene import Scene
+from ..sim import SimulationError, Trajectory
+from ._pictures import write_before_after
+from ._report import exit_status, json_text, jsonable, scene_line, solve_report
+
+Say = Callable[[str], None]
+
+
+def solve(scene_file: Path | str, *, out: Path | str | None = None,
+          max_steps: int | None = None, quiet: bool = False,
+          export: Path | str | None = None, fps: float = 24.0,
+          ensemble: list[int] | None = None) -> int:
+    """Solve the design problem of the scene file ``scene_file`` (:mod:`aerodiff.io`).
+
+    Writes ``solved.toml`` (the solved scene, loadable), ``report.json`` (targets met before
+    and after and on held-out bodies, the outcome, statistics, parameters before and after,
+    the loss history) and ``trajectories.png`` (before and after) into ``out`` (default
+    ``./aerodiff-out/<file name without .toml>``). An interrupted or failed solve still
+    writes its best design. With ``export`` (a folder), the solved design's trajectory is
+    also written there at ``fps`` frames per second (:func:`aerodiff.export.export`; glTF
+    only when pygltflib is installed). ``ensemble`` (seeds) replaces the file's ``[solve]
+    ensemble``: the design is solved over the bodies redrawn from each seed too.
+    ``quiet``: no progress lines, only the outcome.
+
+    Returns:
+        0 when the design meets its goals (``result.successful``); :data:`EXIT_NOT_SOLVED`
+        (3) when not; 2 for a bad scene file or a design that cannot be simulated (nothing
+        written).
+    """
+    scene_file = Path(scene_file)
+    out = Path("aerodiff-out") / scene_file.stem if out is None else Path(out)
+    tell: Say = (lambda text: None) if quiet else say  # progress; the outcome is always said
+    if max_steps is not None and max_steps < 1:
+        return _fail(f"--max-steps must be a positive integer, got {max_steps}")
+    if not (math.isfinite(fps) and fps > 0):
+        return _fail(f"--fps must be a positive number of frames per second, got {fps:g}")
+    tell(f"aerodiff {__version__}: solve {scene_file}")
+    try:
+        problem = _load(scene_file, ensemble)
+    except io.SceneFileError as e:
+        return _fail(str(e))
+    settings = problem.settings
+    if max_steps is not None:
+        settings = dataclasses.replace(settings, max_steps=max_steps)
+    _describe_problem(problem, settings, tell)
+    try:
+        result = problem.solve(max_steps=settings.max_steps, verbose=not quiet)
+    except (ValueError, TypeError, SimulationError) as e:  # e.g. too stiff for dt
+        return _fail(f"{scene_file}: {e}")
+    except KeyboardInterrupt:  # before the solver started: there is no design to keep
+        print("aerodiff solve: interrupted before the solve started; nothing written",
+              file=sys.stderr, flush=True)
+        return 130
+    _write(out, scene_file, problem, result, settings, export=export, fps=fps, tell=tell)
+    if quiet:  # the solve printed these already otherwise
+        for row in result.report:
+            say(f"  {row['target']}: {row['met']}/{row['total']} met")
+    return exit_status(result, out, say)
+
+
+def _fail(message: str) -> int:
+    print(f"aerodiff solve: error: {message}", file=sys.stderr, flush=True)
+    return 2
+
+
+def _load(scene_file: Path, ensemble: list[int] | None) -> Problem:
+    """The scene file's problem, with the command line's ensemble seeds (which the solved
+    scene file keeps).
+
+    Raises:
+        SceneFileError: for a bad file, or one with nothing to solve.
+    """
+    problem = io.load(scene_file)
+    if ensemble is not None:
+        assert problem.spec is not None  # read from a file
+        spec = {**problem.spec, "solve": {**problem.spec["solve"], "ensemble": ensemble}}
+        problem = io.from_spec(spec, source=problem.source)
+    problem.check_solvable()
+    return problem
+
+
+def _describe_problem(problem: Problem, settings: Settings, tell: Say) -> None:
+    assert problem.free is not None  # check_solvable
+    tell(f"  bodies: {scene_line(problem.scene)}")
+    tell(f"  {len(problem.targets)} target(s): " + "; ".join(t.label for t in problem.targets))
+    tell(f"  free: {', '.join(problem.free.names)}; {settings.t1:g} s at "
+         f"dt = {settings.dt:.4g} s, {settings.solver}, up to {settings.max_steps} steps")
+
+
+def _write(out: Path, scene_file: Path, problem: Problem, result: DesignResult,
+           settings: Settings, *, export: Path | str | None, fps: float, tell: Say) -> None:
+    """Write the solved scene, the picture, the export (if asked for) and the report; a
+    file that cannot be written warns and costs none of the others."""
+    out.mkdir(parents=True, exist_ok=True)
+    solved_path, report_path, png = (out / "solved.toml", out / "report.json",
+                                     out / "trajectories.png")
+    tell(f"writing {solved_path}, {report_path} and {png} ...")
+    written: dict[str, str | list[str]] = {}
+    try:
+        io.save(io.with_solution(problem, result), solved_path)
+        written["solved"] = solved_path.name
+    except ValueError as e:  # a solved value a scene file cannot hold: keep the rest
+        print(f"aerodiff solve: warning: {solved_path} not written: {e}", file=sys.stderr)
+    try:
+        write_before_after(png, problem, result, scene_file.name)
+        written["picture"] = png.name
+    except Exception as e:  # a picture must never cost the solved design and its report
+        print(f"aerodiff solve: warning: {png} not written: {e!r}", file=sys.stderr)
+    if export is not None:
+        exported = export_trajectory(Path(export), result.trajectory, problem.scene, fps, tell)
+        if exported:
+            written["export"] = exported
+    written["report"] = report_path.name
+    report = {"scene_file": str(scene_file), "aerodiff_version": __version__,
+              **solve_report(problem, result),
+              "settings": dataclasses.asdict(settings), "files": written}
+    report_path.write_text(json_text(jsonable(report)) + "\n")
+
+
+def export_trajectory(folder: Path, traj: Trajectory, scene: Scene, fps: float,
+                      tell: Say) -> list[str]:
+    """Write the trajectory for animation tools; a failure warns and costs nothing else."""
+    formats = trajectory_export.FORMATS
+    try:
+        import pygltflib  # noqa: F401
+    except ImportError:
+        formats = tuple(f for f in formats if f != "gltf")
+        print("aerodiff solve: warning: no glTF export without pygltflib "
+              "(pip install aerodiff[export]); writing NPZ and CSV", file=sys.stderr)
+    tell(f"exporting the solved trajectory at {fps:g} fps into {folder} ...")
+    try:
+        paths = trajectory_export.export(traj, folder, fps=fps, formats=formats,
+                                         triangles=scene)
+    except Exception as e:  # an export must never cost the solved design and its report
+        print(f"aerodiff solve: warning: export to {folder} failed: {e!r}", file=sys.stderr)
+        return []
+    return [str(p) for p in paths]
