@@ -146,7 +146,8 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
             Houdini and Maya, (x, y, z) -> (x, z, -y), in every file; ``"z"``: keep it.
         triangles: the leaves' triangles: the :class:`~aerodiff.Scene` (or a dict of
             body groups) that was simulated, or a dict group -> (T, 3) indices; default the
-            six-triangle leaf of :func:`~aerodiff.leaf_template` for leaves of 7 vertices.
+            six-triangle leaf of :func:`~aerodiff.leaf_template` for leaves of 7 vertices
+            (see :func:`leaf_triangles`).
         particle_size: m, the size of the octahedron that stands for a particle in glTF.
 
     Returns:
