@@ -133,7 +133,7 @@ def run_scipy(problem, budget_s, goal, fd_step=1e-4):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--problem", default="cyclone_bin")
     parser.add_argument("--small", action="store_true")
     parser.add_argument("--body", default=None, choices=["leaves", "particles"],

@@ -177,13 +177,23 @@ def _opening_line(problem: _Problem, program: StepProgram, goals: Goals,
             + "; compiling the first step ...")
 
 
-def _result(problem: _Problem, program: StepProgram, steps: Steps, holdout: dict[str, Any] | None,
-            ensemble: list[dict[str, Any]], warned: list[str]) -> DesignResult:
-    """The result of the steps: the best design simulated again and judged against the
-    initial one (the initial design itself when it is no improvement), its reports on the
-    held-out bodies and on each draw, the guardrails' warnings after the solve."""
-    p = problem
-    best_y, solved = steps.best_y, p.free.apply(p.scene, steps.best_y)
+@dataclasses.dataclass(frozen=True)
+class _Verdict:
+    """The design a solve returns, judged against the initial one on the goals."""
+
+    outcome: Outcome
+    y: Any
+    scene: Scene
+    trajectory: Trajectory
+    report: list[dict[str, Any]]
+    before: float
+    after: float
+
+
+def _verdict(p: _Problem, steps: Steps) -> _Verdict:
+    """The best design simulated again and judged against the initial one; the initial
+    design itself when it is no improvement."""
+    solved = p.free.apply(p.scene, steps.best_y)
     final = p.sim.judged(solved)
     final_report = report(p.targets, final)
     before = success(p.initial_report, p.goals)
@@ -191,18 +201,48 @@ def _result(problem: _Problem, program: StepProgram, steps: Steps, holdout: dict
     # flight going another way): it is then no improvement
     after = max(success(final_report, p.goals), before)
     outcome = judge(steps.outcome, after > before, after, p.goal_fraction)
-    if outcome is Outcome.no_improvement:  # the initial design itself comes back
-        best_y, solved, final, final_report = p.free.initial(), p.scene, p.initial, \
-            p.initial_report
-    moved = guardrails.after_solve(p.scene, solved, p.targets, p.free)
+    if outcome is Outcome.no_improvement:
+        return _Verdict(outcome, p.free.initial(), p.scene, p.initial, p.initial_report,
+                        before, after)
+    return _Verdict(outcome, steps.best_y, solved, final, final_report, before, after)
+
+
+def _result(problem: _Problem, program: StepProgram, steps: Steps,
+            holdout: dict[str, Any] | None, ensemble: list[dict[str, Any]],
+            warned: list[str]) -> DesignResult:
+    """The result of the steps: the judged design, its reports on the held-out bodies and
+    on each draw, the guardrails' warnings after the solve, the statistics."""
+    p = problem
+    v = _verdict(p, steps)
+    moved = guardrails.after_solve(p.scene, v.scene, p.targets, p.free)
     guardrails.warn(moved, stacklevel=3)  # at the line that called solve()
-    holdout_report = p.report_on(solved, holdout) if holdout is not None else None
+    holdout_report = p.report_on(v.scene, holdout) if holdout is not None else None
     # the spread over the draws the design was solved on, where there are several
-    members_after = [success(p.report_on(solved, m), p.goals) for m in ensemble]
-    history = steps.history
+    members_after = [success(p.report_on(v.scene, m), p.goals) for m in ensemble]
+    fractions = {"required": p.goal_fraction, "before": v.before, "after": v.after,
+                 "held_out": (success(holdout_report, p.goals)
+                              if holdout_report is not None else None),
+                 "ensemble": members_after}
+    return DesignResult(
+        scene=v.scene,
+        parameters={k: np.asarray(a) for k, a in p.free.values(v.y).items()},
+        initial_parameters={k: np.asarray(a) for k, a in p.free.values(p.free.initial()).items()},
+        history=steps.history,
+        report=v.report,
+        initial_report=p.initial_report,
+        holdout_report=holdout_report,
+        result=v.outcome,
+        stats=_stats(p, program, steps, warned + moved, fractions),
+        trajectory=v.trajectory,
+        initial_trajectory=p.initial,
+    )
+
+
+def _stats(p: _Problem, program: StepProgram, steps: Steps, warnings: list[str],
+           fractions: dict[str, Any]) -> dict[str, Any]:
+    history, first = steps.history, steps.first_step_s
     iterations = len(history)
-    first = steps.first_step_s
-    stats = {
+    return {
         "iterations": iterations,
         "free_values": p.free.size,
         "residuals": program.n_residuals,
@@ -216,26 +256,10 @@ def _result(problem: _Problem, program: StepProgram, steps: Steps, holdout: dict
                                   if iterations > 1 and first is not None else None),
         "initial_loss": history[0]["loss"] if history else None,
         "best_loss": steps.best_loss if math.isfinite(steps.best_loss) else None,
-        "warnings": warned + moved,
+        "warnings": warnings,
         "goals": p.goals,
-        "goal_fraction": {"required": p.goal_fraction, "before": before, "after": after,
-                          "held_out": (success(holdout_report, p.goals)
-                                       if holdout_report is not None else None),
-                          "ensemble": members_after},
+        "goal_fraction": fractions,
     }
-    return DesignResult(
-        scene=solved,
-        parameters={k: np.asarray(v) for k, v in p.free.values(best_y).items()},
-        initial_parameters={k: np.asarray(v) for k, v in p.free.values(p.free.initial()).items()},
-        history=history,
-        report=final_report,
-        initial_report=p.initial_report,
-        holdout_report=holdout_report,
-        result=outcome,
-        stats=stats,
-        trajectory=final,
-        initial_trajectory=p.initial,
-    )
 
 
 def _closing_lines(result: DesignResult) -> None:
