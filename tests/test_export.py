@@ -484,7 +484,7 @@ def test_gltf_without_pygltflib_names_the_extra(traj, tmp_path, monkeypatch):
 # with q = 2/3. At 30 fps frame k is step n = 4 k, a saved frame (the solve saves every 1, 2
 # or 4 steps), so the export must equal the closed form there.
 # the solve problem of the command-line tests (its held-out bodies do not affect the export)
-from tests.test_cli import SOLVE_TOML  # noqa: E402
+from tests.cli.test_cli import SOLVE_TOML  # noqa: E402
 
 
 def test_cli_solve_export(tmp_path):
