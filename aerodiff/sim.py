@@ -225,23 +225,54 @@ def stability_rates(scene: Scene) -> StabilityRates:
     """The largest stiffness and damping rates of a scene (concrete values only)."""
     g = float(np.linalg.norm(np.asarray(scene.gravity)))
     flow_speed = scene.flow.speed_bound()
+    flow_gradient = scene.flow.gradient_bound()
     rates = StabilityRates()
     for body in scene.bodies.values():
         v0 = float(np.max(np.abs(np.asarray(body.initial_state()[1])))) * math.sqrt(3)
         relative = flow_speed + v0 + body.terminal_speed(g)
-        rates = rates + body.stability_rates(relative)
+        rates = rates + body.stability_rates(relative, flow_gradient)
     if scene.ground is not None:
         rates = rates + scene.ground.stability_rates()
     return rates
 
 
 def max_stable_dt(rates: StabilityRates) -> float:
-    """Largest h with h^2 omega2 + 2 h damping <= 4 * STABILITY_MARGIN."""
-    w2, c = rates.omega2, rates.damping
+    """Largest h with h^2 omega2 + 2 h damping <= 4 * STABILITY_MARGIN; 0 when a rate is not
+    finite (a flow whose speed bound overflows), so that no step passes."""
+    w2, c = float(rates.omega2), float(rates.damping)
+    if not (math.isfinite(w2) and math.isfinite(c)):
+        return 0.0
     limit = 4.0 * STABILITY_MARGIN
-    if w2 <= 0:
-        return math.inf if c <= 0 else limit / (2 * c)
-    return (-2 * c + math.sqrt(4 * c * c + 4 * w2 * limit)) / (2 * w2)
+    if w2 <= 0 and c <= 0:
+        return math.inf
+    # the positive root of w2 h^2 + 2 c h - limit, written without the cancellation of
+    # -c + sqrt(c^2 + w2 limit) when c^2 dwarfs w2 limit (a very fast flow's drag rate)
+    return limit / (c + math.sqrt(c * c + max(w2, 0.0) * limit))
+
+
+def _check_stable(scene: Scene, dt: float, substeps: int) -> None:
+    """Refuse a step h = dt / substeps above the largest stable one, saying what limits it."""
+    rates = stability_rates(scene)
+    h_max = max_stable_dt(rates)
+    h = dt / substeps
+    if h <= h_max:
+        return
+    speed, gradient = scene.flow.speed_bound(), scene.flow.gradient_bound()
+    largest = float(np.finfo(np.asarray(scene.gravity).dtype).max)
+    if h_max == 0.0 or not speed * gradient < largest:
+        raise ValueError(
+            f"simulate: the scene's stability rates are not finite in "
+            f"{np.asarray(scene.gravity).dtype} (the flow's peak speed {speed:.3g} m/s, its "
+            f"peak gradient {gradient:.3g} 1/s): a strength too large or a core radius too "
+            "small for float arithmetic")
+    need = math.ceil(dt / h_max)
+    raise ValueError(
+        f"simulate: the scene is too stiff for dt = {dt:.4g} s with substeps = {substeps} "
+        f"(largest stable step {h_max:.3g} s; stiffness omega^2 = {rates.omega2:.3g} 1/s^2 "
+        f"from springs, ground and the flow's peak gradient {gradient:.3g} 1/s; damping "
+        f"{rates.damping:.3g} 1/s at the flow's peak speed {speed:.3g} m/s). Use "
+        f"substeps={need} (or dt <= {h_max * substeps:.3g}), soften springs or ground, "
+        "widen the cores or weaken the flow near the bodies, or pass check_stability=False.")
 
 
 def simulate(
@@ -299,18 +330,7 @@ def simulate(
         )
     h = dt / substeps
     if check_stability and is_concrete(scene):
-        rates = stability_rates(scene)
-        h_max = max_stable_dt(rates)
-        if h > h_max:
-            need = math.ceil(dt / h_max)
-            raise ValueError(
-                f"simulate: the scene is too stiff for dt = {dt:.4g} s with substeps = "
-                f"{substeps} (largest stable step {h_max:.3g} s; stiffness omega^2 = "
-                f"{rates.omega2:.3g} 1/s^2, damping {rates.damping:.3g} 1/s at the flow's "
-                f"peak speed {scene.flow.speed_bound():.3g} m/s). Use substeps={need} "
-                f"(or dt <= {h_max * substeps:.3g}), soften springs or ground, weaken the "
-                "flow near the bodies, or pass check_stability=False."
-            )
+        _check_stable(scene, dt, substeps)
     # A leaf made from a Python number is weak-typed; the same value given later as an array
     # is not, and would compile again: make every leaf strong.
     scene = jax.tree.map(lambda a: jnp.asarray(a, a.dtype) if eqx.is_array(a) else a, scene)

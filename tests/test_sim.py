@@ -13,6 +13,7 @@ import pytest
 import aerodiff as ad
 from aerodiff import sim
 from aerodiff._tracing import TRACES
+from aerodiff.body.base import StabilityRates
 
 X0 = np.array([[0.3, 0.0, 0.1], [0.0, -0.4, 0.2], [-0.2, 0.2, 0.05], [0.5, 0.5, 0.3]])
 REGION = ad.Box(lo=[-0.5, -0.5, 0.3], hi=[0.5, 0.5, 0.5])
@@ -39,7 +40,7 @@ def test_new_values_do_not_retrace():
     changed = eqx.tree_at(lambda s: s.flow.groups["cyclone"].strength, heavier,
                           jnp.array([-3.0]))
     second = ad.simulate(changed, t1=0.1, dt=0.004, save_every=5)
-    rebuilt = ad.Scene(_flow(strength=5.0, centre=(0.1, 0.2, 0.0)),
+    rebuilt = ad.Scene(_flow(strength=4.0, centre=(0.1, 0.2, 0.0)),
                        {"dust": _dust(drag=3e-3), "leaves": ad.Leaves.random(
                            2, jax.random.key(1), REGION)}, ground=ad.Ground(friction=0.3))
     ad.simulate(rebuilt, t1=0.1, dt=0.004, save_every=5)
@@ -175,6 +176,34 @@ def test_stability_check_covers_springs_and_ground():
     scene = ad.Scene(_flow(), {"leaves": stiff_leaves})
     with pytest.raises(ValueError, match="stiffness omega"):
         ad.simulate(scene, t1=dt, dt=dt)
+
+
+def test_stability_check_covers_the_flow_gradient():
+    """A particle 1 mm from a strong sink's 5 mm core: at one step per frame it was flung
+    1.5 m away. The sink pulls it toward the axis like a spring of omega^2 = (drag / mass)
+    |grad v|: refused at one substep, and where accepted it stays inside the core."""
+    flow = ad.Flow(sink=ad.LineSource([[0.0, 0, 0]], strength=-10.0, core_radius=5e-3))
+    scene = ad.Scene(flow, {"p": ad.Particles([[1e-3, 0, 0.5]])}, gravity=[0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="peak gradient"):
+        ad.simulate(scene, t1=0.5, dt=1 / 60)
+    need = ad.scenes.stable_substeps(scene, 1 / 60)
+    traj = ad.simulate(scene, t1=0.5, dt=1 / 60, substeps=need)
+    assert np.abs(np.asarray(traj["p"].positions[:, 0, 0])).max() < 5e-3
+
+
+def test_max_stable_dt_without_cancellation_or_division_by_zero():
+    """The positive root in a form that does not cancel: a 1e22 m/s drag rate gives its
+    limit 2 margin / c, and rates that are not finite give 0 (no step passes)."""
+    c = 1e22
+    assert sim.max_stable_dt(StabilityRates(1.0, c)) == pytest.approx(
+        2 * sim.STABILITY_MARGIN / c, rel=1e-12)
+    assert sim.max_stable_dt(StabilityRates(0.0, 0.0)) == math.inf
+    assert sim.max_stable_dt(StabilityRates(math.inf, 1.0)) == 0.0
+    assert sim.max_stable_dt(StabilityRates(1.0, math.nan)) == 0.0
+    fast = ad.Flow(v=ad.LineVortex([[0.0, 0, 0]], [1e38], core_radius=1e-3))
+    scene = ad.Scene(fast, {"dust": _dust()})
+    with pytest.raises(ValueError, match="not finite"):
+        ad.simulate(scene, t1=0.1, dt=0.01)
 
 
 def test_nonfinite_run_is_reported():

@@ -49,8 +49,15 @@ class AbstractBody(eqx.Module):
         """
 
     @abc.abstractmethod
-    def stability_rates(self, relative_speed: float) -> StabilityRates:
-        """Stability rates when the fluid moves past the body at up to ``relative_speed``."""
+    def stability_rates(self, relative_speed: float, flow_gradient: float = 0.0
+                        ) -> StabilityRates:
+        """Stability rates when the fluid moves past the body at up to ``relative_speed``
+        (m/s) and its velocity changes in space by up to ``flow_gradient`` (1/s).
+
+        A body that drags toward the fluid velocity at a rate c (1/s) in a flow whose
+        velocity changes by G per metre feels a stiffness c G (1/s^2): near a sink's core the
+        flow pulls it toward the axis like a spring.
+        """
 
     @abc.abstractmethod
     def frames(self, x, v) -> dict[str, Array]:

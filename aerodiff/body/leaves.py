@@ -338,7 +338,8 @@ class Leaves(AbstractBody):
                 out[:, i] += areas[:, t] / 3.0
         return out
 
-    def stability_rates(self, relative_speed: float) -> StabilityRates:
+    def stability_rates(self, relative_speed: float, flow_gradient: float = 0.0
+                        ) -> StabilityRates:
         if not is_concrete(self):
             return StabilityRates()
         m = np.asarray(self.masses, np.float64)
@@ -364,7 +365,7 @@ class Leaves(AbstractBody):
         an = np.asarray(self.normal_drag)[:, None]
         at = np.asarray(self.tangential_drag)[:, None]
         aero = (area * (2 * an * relative_speed + at) / m).max()
-        return StabilityRates(float(omega2), float(spring_damping + aero))
+        return StabilityRates(float(omega2 + aero * flow_gradient), float(spring_damping + aero))
 
     def terminal_speed(self, gravity_norm: float) -> float:
         area = self._areas_np().sum(-1)

@@ -60,10 +60,12 @@ class Particles(AbstractBody):
         rate = self.drag / self.mass
         return tuple(rate * (fluid_velocity[c] - v[c]) + gravity[c] for c in range(3))
 
-    def stability_rates(self, relative_speed: float) -> StabilityRates:
+    def stability_rates(self, relative_speed: float, flow_gradient: float = 0.0
+                        ) -> StabilityRates:
         if not is_concrete((self.drag, self.mass)):
             return StabilityRates()
-        return StabilityRates(0.0, float(np.max(np.asarray(self.drag / self.mass))))
+        rate = float(np.max(np.asarray(self.drag / self.mass)))
+        return StabilityRates(rate * flow_gradient, rate)
 
     def terminal_speed(self, gravity_norm: float) -> float:
         d = np.asarray(self.drag)

@@ -101,3 +101,8 @@ class Flow(AbstractField):
     def speed_bound(self) -> float:
         """An upper bound of |v| over all space and keyframes, m/s (concrete values only)."""
         return float(sum(g.speed_bound() for g in self.groups.values()))
+
+    def gradient_bound(self) -> float:
+        """An upper bound of |grad v| over all space and keyframes, 1/s (concrete values
+        only): the sum of the groups' bounds."""
+        return float(sum(g.gradient_bound() for g in self.groups.values()))

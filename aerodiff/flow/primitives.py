@@ -45,6 +45,8 @@ INV_4PI = 1.0 / (4.0 * math.pi)
 # Above this many primitives in one group the loop over them is rolled (lax.fori_loop):
 # unrolling keeps the fused loop fastest, rolling keeps compile time flat for large K.
 UNROLL_MAX = 32
+# the steepest slope of a Window's smootherstep 1 - 10 s^3 + 15 s^4 - 6 s^5, per unit s
+SMOOTHERSTEP_SLOPE = 1.875
 
 
 def split(x) -> Components:
@@ -189,6 +191,21 @@ class AbstractPrimitive(AbstractField):
     def speed_bound(self) -> float:
         """An upper bound of |v| over all space and all keyframes (concrete values only)."""
 
+    def gradient_bound(self) -> float:
+        """An upper bound of |grad v| (spectral norm, 1/s) over all space and keyframes
+        (concrete values only): the rate at which the flow can pull nearby bodies apart or
+        together, which the simulator's stability check needs. A window adds the speed
+        times its weight's steepest slope."""
+        bound = self._unwindowed_gradient_bound()
+        window = getattr(self, "window", None)
+        if window is not None:
+            bound += self.speed_bound() * SMOOTHERSTEP_SLOPE / float(window.falloff)
+        return bound
+
+    @abc.abstractmethod
+    def _unwindowed_gradient_bound(self) -> float:
+        """As :meth:`gradient_bound`, without the window."""
+
     @abc.abstractmethod
     def validate(self, name: str) -> None:
         """Check values (not only shapes); ``name`` prefixes the messages."""
@@ -210,7 +227,7 @@ def _check_window(name, window):
 # the smallest core over the keyframes (interpolation never leaves the keyframes' range).
 def _max_abs(param) -> np.ndarray:
     """max over keyframes of |value| per primitive, shape (K,) (vectors: their norms)."""
-    vals = np.abs(np.asarray(param_keyframe_values(param)))
+    vals = np.abs(np.asarray(param_keyframe_values(param), np.float64))  # bounds may overflow f32
     if vals.ndim == 3:
         vals = np.linalg.norm(vals, axis=-1)
     return np.max(vals, axis=0)
@@ -218,7 +235,13 @@ def _max_abs(param) -> np.ndarray:
 
 def _min(param) -> np.ndarray:
     """min over keyframes per primitive, shape (K,)."""
-    return np.min(np.asarray(param_keyframe_values(param)), axis=0)
+    return np.min(np.asarray(param_keyframe_values(param), np.float64), axis=0)
+
+
+def _line_monopole_gradient(strength, core_radius, profile: str) -> float:
+    """Bound of |grad v| of line sources or vortices (the same Jacobian norms), 1/s."""
+    peak = _profiles.gradient_peak_factors("line", profile)[0]
+    return float(np.sum(_max_abs(strength) / _min(core_radius) ** 2)) * (INV_2PI * peak * 1.01)
 
 
 class Uniform(AbstractPrimitive):
@@ -260,6 +283,9 @@ class Uniform(AbstractPrimitive):
     def speed_bound(self) -> float:
         vals = np.asarray(param_keyframe_values(self.velocity))
         return float(np.max(np.linalg.norm(vals, axis=-1)))
+
+    def _unwindowed_gradient_bound(self) -> float:
+        return 0.0
 
     def validate(self, name: str) -> None:
         pass  # shape and finiteness are checked at construction; any value is valid
@@ -457,6 +483,9 @@ class LineSource(AbstractLinePrimitive):
         return float(np.sum(_max_abs(self.strength) / _min(self.core_radius))) * (
             INV_2PI * peak * 1.01)
 
+    def _unwindowed_gradient_bound(self) -> float:
+        return _line_monopole_gradient(self.strength, self.core_radius, self.profile)
+
 
 class LineVortex(AbstractLinePrimitive):
     """Line vortices (eq 3): v_theta = b / (2 pi r), right-handed about ``axis``.
@@ -505,6 +534,9 @@ class LineVortex(AbstractLinePrimitive):
         peak = _profiles.peak_factors("line", self.profile)[0]
         return float(np.sum(_max_abs(self.strength) / _min(self.core_radius))) * (
             INV_2PI * peak * 1.01)
+
+    def _unwindowed_gradient_bound(self) -> float:
+        return _line_monopole_gradient(self.strength, self.core_radius, self.profile)
 
 
 class SpiralVortex(AbstractLinePrimitive):
@@ -559,6 +591,10 @@ class SpiralVortex(AbstractLinePrimitive):
     def speed_bound(self) -> float:
         vortex, source = self._parts()
         return vortex.speed_bound() + source.speed_bound()
+
+    def _unwindowed_gradient_bound(self) -> float:
+        return sum(_line_monopole_gradient(a, self.core_radius, self.profile)
+                   for a in (self.strength, self.source_strength))
 
 
 class LineDoublet(AbstractLinePrimitive):
@@ -628,6 +664,11 @@ class LineDoublet(AbstractLinePrimitive):
     def speed_bound(self) -> float:
         peak = _profiles.peak_factors("line", self.profile)[1]
         return float(np.sum(_max_abs(self.moment) / _min(self.core_radius) ** 2)) * (
+            INV_2PI * peak * 1.01)
+
+    def _unwindowed_gradient_bound(self) -> float:
+        peak = _profiles.gradient_peak_factors("line", self.profile)[1]
+        return float(np.sum(_max_abs(self.moment) / _min(self.core_radius) ** 3)) * (
             INV_2PI * peak * 1.01)
 
 
@@ -710,6 +751,11 @@ class PointSource(_PointGroup):
         return float(np.sum(_max_abs(self.strength) / _min(self.core_radius) ** 2)) * (
             INV_4PI * peak * 1.01)
 
+    def _unwindowed_gradient_bound(self) -> float:
+        peak = _profiles.gradient_peak_factors("point", self.profile)[0]
+        return float(np.sum(_max_abs(self.strength) / _min(self.core_radius) ** 3)) * (
+            INV_4PI * peak * 1.01)
+
 
 def _point_inverse_r(r2, rc, profile):
     """G3(r2) with dG3/dr2 = h/2: the regularised -1/r."""
@@ -778,6 +824,11 @@ class PointDoublet(_PointGroup):
     def speed_bound(self) -> float:
         peak = _profiles.peak_factors("point", self.profile)[1]
         return float(np.sum(_max_abs(self.moment) / _min(self.core_radius) ** 3)) * (
+            INV_4PI * peak * 1.01)
+
+    def _unwindowed_gradient_bound(self) -> float:
+        peak = _profiles.gradient_peak_factors("point", self.profile)[1]
+        return float(np.sum(_max_abs(self.moment) / _min(self.core_radius) ** 4)) * (
             INV_4PI * peak * 1.01)
 
 

@@ -124,14 +124,34 @@ def point_fraction(radius, core, profile: str):
 
 
 def _peaks(radial, profile):
-    """max_r of r h (monopole) and of h + 2 r2 |dh| (dipole), in units of the core radius."""
+    """Dimensionless maxima over r, in units of the core radius (core 1):
+
+    the speeds of a monopole, max r h, and of a dipole, max h + 2 r2 |dh|; the velocity
+    gradients (spectral norm bounds) of a monopole, max(|h|, |h + 2 r2 dh|) (its Jacobian
+    h I + 2 dh d d^T has these eigenvalues), and of a dipole, max 6 r |dh| + 4 r^3 |d2h|
+    (the Jacobian of m h + 2 dh (m . d) d, per unit |m|).
+    """
     rho = np.linspace(1e-4, 20.0, 200_001)
-    h, dh = (np.asarray(a, dtype=np.float64) for a in radial(rho**2, 1.0, profile))
+    r2 = rho**2
+    h, dh = (np.asarray(a, dtype=np.float64) for a in radial(r2, 1.0, profile))
+    d2h = np.gradient(dh, r2)
     # |v| of a monopole is |a| h r / (2 pi) (lines) or / (4 pi) (points): rho h in core units
-    return float(np.max(rho * h)), float(np.max(np.abs(h) + 2 * rho**2 * np.abs(dh)))
+    return (float(np.max(rho * h)), float(np.max(np.abs(h) + 2 * r2 * np.abs(dh))),
+            float(np.max(np.maximum(np.abs(h), np.abs(h + 2 * r2 * dh)))),
+            float(np.max(6 * rho * np.abs(dh) + 4 * rho**3 * np.abs(d2h))))
 
 
-_PEAK_CACHE: dict[tuple[str, str], tuple[float, float]] = {}
+_PEAK_CACHE: dict[tuple[str, str], tuple[float, float, float, float]] = {}
+
+
+def _cached_peaks(kind: str, profile: str) -> tuple[float, float, float, float]:
+    key = (kind, profile)
+    if key not in _PEAK_CACHE:
+        import jax
+
+        with jax.ensure_compile_time_eval():
+            _PEAK_CACHE[key] = _peaks(line_radial if kind == "line" else point_radial, profile)
+    return _PEAK_CACHE[key]
 
 
 def peak_factors(kind: str, profile: str) -> tuple[float, float]:
@@ -141,10 +161,14 @@ def peak_factors(kind: str, profile: str) -> tuple[float, float]:
     for a point primitive: |a| / (4 pi R_c^2) * first. Dipoles use the second number with
     |m| / (2 pi R_c^2) or |m| / (4 pi R_c^3).
     """
-    key = (kind, profile)
-    if key not in _PEAK_CACHE:
-        import jax
+    return _cached_peaks(kind, profile)[:2]
 
-        with jax.ensure_compile_time_eval():
-            _PEAK_CACHE[key] = _peaks(line_radial if kind == "line" else point_radial, profile)
-    return _PEAK_CACHE[key]
+
+def gradient_peak_factors(kind: str, profile: str) -> tuple[float, float]:
+    """Dimensionless maxima used to bound a primitive's velocity gradient |grad v| (1/s).
+
+    For a line primitive of strength a and core R_c: max |grad v| <= |a| / (2 pi R_c^2) *
+    first; for a point primitive: |a| / (4 pi R_c^3) * first. Dipoles use the second number
+    with |m| / (2 pi R_c^3) or |m| / (4 pi R_c^4).
+    """
+    return _cached_peaks(kind, profile)[2:]

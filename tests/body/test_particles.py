@@ -136,7 +136,8 @@ def half_body():
     for rate in (4.0, 12.0, 100.0):
         scene = ad.Scene(flow, {"p": ad.Particles(x0, v0, mass=1e-3, drag=1e-3 * rate)},
                          gravity=[0.0, 0.0, 0.0])
-        traj = ad.simulate(scene, t1=4.0, dt=0.01, save_every=5)
+        # two substeps: the fastest particles feel the source's core gradient as a stiffness
+        traj = ad.simulate(scene, t1=4.0, dt=0.01, save_every=5, substeps=2)
         out[rate] = np.asarray(traj["p"].positions, np.float64)
     return out
 

@@ -421,6 +421,30 @@ def test_speed_bound_holds(kind, profile):
     assert prim.speed_bound() >= speed.max()
 
 
+@pytest.mark.parametrize(("kind", "profile"), CONFIGS, ids=IDS)
+def test_gradient_bound_holds(kind, profile):
+    """gradient_bound() >= the spectral norm of dv/dx everywhere probed, cores included."""
+    prim = build(kind, profile)
+    jac = results(kind, profile)["jac"]
+    assert prim.gradient_bound() >= np.linalg.norm(jac, ord=2, axis=(-2, -1)).max()
+
+
+def test_gradient_bound_of_a_core_is_its_rotation_rate():
+    """Inside a compact line core g = 1 - (1 - s)^4 ~ 4 s: the fluid turns as a solid at
+    4 b / (2 pi R^2), the largest |grad v| of a vortex; a window adds speed x slope."""
+    b, rc = 3.0, 0.2
+    vortex = ad.LineVortex([[0.0, 0, 0]], [b], core_radius=rc)
+    np.testing.assert_allclose(vortex.gradient_bound(), 4 * b / (2 * math.pi * rc**2), rtol=0.02)
+    windowed = ad.LineVortex([[0.0, 0, 0]], [b], core_radius=rc,
+                             window=ad.Window(ad.Sphere([0.0, 0, 0], 1.0), falloff=0.5))
+    np.testing.assert_allclose(windowed.gradient_bound() - vortex.gradient_bound(),
+                               vortex.speed_bound() * 1.875 / 0.5, rtol=1e-6)
+    assert ad.Uniform([3.0, 0, 0]).gradient_bound() == 0.0
+    flow = ad.Flow(a=vortex, b=windowed)
+    assert flow.gradient_bound() == pytest.approx(vortex.gradient_bound()
+                                                  + windowed.gradient_bound())
+
+
 def test_speed_bound_of_coincident_primitives():
     """K coincident vortices turn K times as fast as one: the bound is summed over K."""
     r = jnp.linspace(0.0, 0.2, sum(map(len, POINTS["line_source"])))  # a shape compiled already
