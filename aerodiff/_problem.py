@@ -76,7 +76,7 @@ class Settings:
                 "substeps": self.substeps}
 
     def solve_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`~aerodiff.design.solve.solve`: every setting but
+        """Keyword arguments of :func:`~aerodiff.solve`: every setting but
         save_every, ensemble and goals (which :meth:`Problem.solve_kwargs` gives as bodies
         and target indices)."""
         out = dataclasses.asdict(self)
@@ -186,7 +186,7 @@ class Problem:
                                  'e.g. [free] names = ["flow.wind.velocity"]')
 
     def solve(self, **overrides) -> DesignResult:
-        """:func:`~aerodiff.design.solve.solve` this problem; ``overrides`` replace its
+        """:func:`~aerodiff.solve` this problem; ``overrides`` replace its
         settings (e.g. ``max_steps=5, verbose=False``).
 
         Raises:

@@ -47,8 +47,8 @@ def to_spec(scene: Scene, targets=(), free=None, settings=None, *, holdout=None,
         targets: Keyframe, Path, Capture or Avoid targets (or one target).
         free: the free parameters, either in scene-file form, a dict ``{"names": [...],
             "bounds": {name: (lo, hi)}, "ties": [[...], ...], "scale": {...}}`` (None, inf or
-            -inf for an open side; what was passed to :func:`~aerodiff.design.free.free`),
-            or a :class:`~aerodiff.design.free.FreeParameters` (its bounds and scales are
+            -inf for an open side; what was passed to :func:`~aerodiff.free`),
+            or a :class:`~aerodiff.FreeParameters` (its bounds and scales are
             recovered from its reparametrisation, in its float precision); None for none.
         settings: the ``[solve]`` table (t1 and dt in s required): a dict, a
             :class:`Settings` (its values other than the defaults are written), or any

@@ -165,7 +165,7 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     The held-out bodies are of seed ``seed + 1``.
 
     ``body`` defaults to six-triangle leaves, solved with shadow-particle gradients
-    (``options["gradients"] = "shadow"``, :mod:`~aerodiff.design.shadow`): the exact
+    (``settings.gradients = "shadow"``, :mod:`~aerodiff.design.shadow`): the exact
     sensitivities of leaves tumbling for 4 s grow by 5 to over 38 orders of magnitude (a
     chaotic flight; in float32 the Jacobian overflows) and are no guide to the solver, while
     the fraction of leaves a design catches changes smoothly. Their loss is noisy at every
