@@ -3,8 +3,12 @@
 A change here is a change users see: make it on purpose, in this file and in the docs.
 """
 
+import ast
 import importlib
 import inspect
+import pathlib
+import subprocess
+import sys
 import types
 
 import aerodiff as ad
@@ -265,8 +269,11 @@ SIGNATURES = {
 
 
 def test_top_level_names():
-    public = sorted(n for n in dir(ad) if not n.startswith("_"))
-    assert public == TOP_LEVEL
+    """In a fresh process: importing a submodule (aerodiff.preview) adds it to dir()."""
+    code = "import aerodiff; print(sorted(n for n in dir(aerodiff) if not n.startswith('_')))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=pathlib.Path(__file__).resolve().parents[1]).stdout
+    assert ast.literal_eval(out) == TOP_LEVEL
 
 
 def test_signatures_users_call():
