@@ -35,15 +35,16 @@ def as_float_array(name: str, value, shape: Sequence[int | str] | None = None) -
     :func:`check_same_size`). Raises ``TypeError`` for non-numeric input and ``ValueError``
     for a wrong shape or a non-finite value.
     """
-    if isinstance(value, str) or value is None:
+    if isinstance(value, str | bool) or value is None:
         raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}")
     try:
         arr = jnp.asarray(value)
     except (TypeError, ValueError) as e:
-        raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}") from e
-    if not (jnp.issubdtype(arr.dtype, jnp.floating) or jnp.issubdtype(arr.dtype, jnp.integer)
-            or arr.dtype == jnp.bool_):
-        raise TypeError(f"{name} must be numeric, got dtype {arr.dtype}")
+        raise TypeError(
+            f"{name} must be a number or an array of numbers, got {type(value).__name__}"
+        ) from e
+    if not (jnp.issubdtype(arr.dtype, jnp.floating) or jnp.issubdtype(arr.dtype, jnp.integer)):
+        raise TypeError(f"{name} must be numbers, got an array of {arr.dtype}")
     if not jnp.issubdtype(arr.dtype, jnp.floating):
         arr = arr.astype(jnp.result_type(float))
     if shape is not None:
@@ -58,19 +59,49 @@ def as_float_array(name: str, value, shape: Sequence[int | str] | None = None) -
     return arr
 
 
+def brief(value) -> str:
+    """A number or an array as a user reads it in a message: up to four numbers with four
+    significant digits, and the shape of a larger array (never an array repr)."""
+    a = np.asarray(value)
+    if a.ndim == 0:
+        return f"{a.item():.4g}" if np.issubdtype(a.dtype, np.number) else repr(a.item())
+    flat = a.ravel()
+    shown = ", ".join(f"{x:.4g}" for x in flat[:4]) + (", ..." if flat.size > 4 else "")
+    return f"[{shown}]" + (f" (shape {tuple(a.shape)})" if a.ndim > 1 or flat.size > 4 else "")
+
+
+def _first_bad(name: str, a: np.ndarray, bad: np.ndarray, what: str,
+               axes: Sequence[str] | None = None) -> ValueError:
+    """The error for the entries of ``a`` where ``bad``: the first one, where and how many;
+    ``axes`` names the axes of ``a`` (e.g. ("keyframe", "primitive")), else an index."""
+    if not a.ndim:
+        return ValueError(f"{name} must be {what}, got {a.item():.4g}")
+    index = tuple(int(i) for i in np.argwhere(bad)[0])
+    if axes is not None:
+        at = ", ".join(f"{axis} {i}" for axis, i in zip(axes, index, strict=True))
+    else:
+        at = f"{name}[{', '.join(map(str, index))}]"
+    count = int(np.count_nonzero(bad))
+    more = f" ({count} of {a.size} values)" if count > 1 else ""
+    return ValueError(f"{name} must be {what}, got {a[index].item():.4g} at {at}{more}")
+
+
 def check_finite(name: str, arr) -> None:
-    if is_concrete(arr) and not bool(np.all(np.isfinite(np.asarray(arr)))):
-        raise ValueError(f"{name} must be finite, got {np.asarray(arr)!r}")
+    if is_concrete(arr):
+        a = np.asarray(arr)
+        bad = ~np.isfinite(a)
+        if np.any(bad):
+            raise _first_bad(name, a, bad, "finite")
 
 
-def check_positive(name: str, arr, *, allow_zero: bool = False) -> None:
+def check_positive(name: str, arr, *, allow_zero: bool = False,
+                   axes: Sequence[str] | None = None) -> None:
     if not is_concrete(arr):
         return
     a = np.asarray(arr)
     bad = a < 0 if allow_zero else a <= 0
     if np.any(bad):
-        what = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{name} must be {what}, got {a!r}")
+        raise _first_bad(name, a, bad, "non-negative" if allow_zero else "positive", axes)
 
 
 def positive_number(name: str, value, unit: str) -> float:
@@ -85,9 +116,13 @@ def positive_number(name: str, value, unit: str) -> float:
 def check_nonzero_vectors(name: str, arr) -> None:
     if not is_concrete(arr):
         return
-    norms = np.linalg.norm(np.asarray(arr), axis=-1)
+    a = np.asarray(arr)
+    norms = np.linalg.norm(a, axis=-1)
     if np.any(norms <= 1e-12):
-        raise ValueError(f"{name} must not contain zero-length vectors, got {np.asarray(arr)!r}")
+        index = tuple(int(i) for i in np.argwhere(norms <= 1e-12)[0])
+        at = f"[{', '.join(map(str, index))}]" if index else ""
+        raise ValueError(f"{name} must not contain zero-length vectors, got {brief(a[index])} "
+                         f"at {name}{at}")
 
 
 def check_same_size(owner: str, sizes: dict[str, int]) -> int:

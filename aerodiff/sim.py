@@ -36,10 +36,11 @@ STABILITY_MARGIN = 0.9
 class RESULTS(eqx.Enumeration):
     """Outcome of a simulation."""
 
-    successful = ""
+    # each message starts with the result's name, which print(traj.result) then shows
+    successful = "successful: every saved frame is finite"
     nonfinite = (
-        "the state became non-finite (NaN or inf) during the run: the scene is probably too "
-        "stiff for dt (try substeps, a smaller dt or a weaker flow near the bodies)"
+        "nonfinite: the state became non-finite (NaN or inf) during the run: the scene is "
+        "probably too stiff for dt (try substeps, a smaller dt or a weaker flow near the bodies)"
     )
 
 
@@ -87,7 +88,7 @@ class Trajectory(eqx.Module):
 
     @property
     def message(self) -> str:
-        """The result's message ('' on success)."""
+        """The result in words, its name first ("successful: ..." or "nonfinite: ...")."""
         return RESULTS[self.result]
 
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._checks import as_float_array, is_concrete
+from ._checks import as_float_array, brief, is_concrete
 
 Interpolation = Literal["linear", "monotone"]
 
@@ -39,6 +39,8 @@ class Track(eqx.Module):
 
     def __init__(self, times, values, interpolation: Interpolation = "linear"):
         self.times = as_float_array("Track.times", times, ("M",))
+        if self.times.shape[0] == 0:
+            raise ValueError("Track.times is empty: a track needs at least one keyframe")
         self.values = as_float_array("Track.values", values)
         if self.values.ndim == 0 or self.values.shape[0] != self.times.shape[0]:
             raise ValueError(
@@ -53,8 +55,7 @@ class Track(eqx.Module):
         if is_concrete(self.times) and self.times.shape[0] > 1:
             if not bool(np.all(np.diff(np.asarray(self.times)) > 0)):
                 raise ValueError(
-                    f"Track.times must be strictly increasing, got {np.asarray(self.times)!r}"
-                )
+                    f"Track.times must be strictly increasing, got {brief(self.times)}")
 
     @property
     def shape(self) -> tuple[int, ...]:

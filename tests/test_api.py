@@ -52,7 +52,7 @@ SIGNATURES = {
         '(positions, triangles, masses, velocities=None, springs=None, '
         'rest_lengths=None, stiffness=1.0, damping=0.001, normal_drag=1.5, '
         "tangential_drag=0.2, normal_force: 'NormalForce' = 'paper', "
-        'axis_vertices=(1, 4))'
+        "axis_vertices: 'tuple[int, int] | None' = None)"
     ),
     'aerodiff.LineDoublet': (
         "(centre: 'Parameter', moment: 'Parameter', axis: 'Parameter | None' = "

@@ -222,7 +222,8 @@ def test_nonfinite_run_is_reported():
     finite = np.asarray(traj.finite)
     assert finite[:k].all() and not finite[k:].any()
     ok = ad.simulate(_stiff_scene(rate=50.0), t1=1.0, dt=0.01, throw=False)
-    assert ok.result == ad.RESULTS.successful and ok.message == ""
+    assert ok.result == ad.RESULTS.successful and ok.message.startswith("successful")
+    assert "RESULTS<successful" in repr(ok.result)  # printed by name
 
 
 # --- bad input ----------------------------------------------------------------------------------

@@ -19,6 +19,8 @@ masses, rest lengths and stiffness (arrays of leading size L).
 from __future__ import annotations
 
 import math
+import numbers
+import operator
 from typing import Literal
 
 import equinox as eqx
@@ -162,6 +164,47 @@ def _random_leaf_arrays(key, region, n: int, flat: bool, ranges, mass_jitter, st
     return world, vmass, k
 
 
+def _axis_vertices(value, n_verts: int) -> tuple[int, int]:
+    """(tip, stem): two different vertex indices."""
+    try:
+        tip, stem = (operator.index(i) for i in value)
+    except (TypeError, ValueError):
+        raise TypeError(f"Leaves.axis_vertices must be two vertex indices (tip, stem), "
+                        f"got {value!r}") from None
+    if not (0 <= tip < n_verts and 0 <= stem < n_verts) or tip == stem:
+        raise ValueError(f"Leaves.axis_vertices must be two different vertex indices in "
+                         f"[0, {n_verts}), got {(tip, stem)}")
+    return tip, stem
+
+
+def _check_random(n, region, **ranges) -> None:
+    """Leaves.random's arguments, each named in its error."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"Leaves.random: n must be a positive integer, got {n!r}")
+    if not callable(getattr(region, "sample", None)):
+        raise TypeError(f"Leaves.random: region must be a region to place the leaves in "
+                        f"(Box, Sphere, Cylinder, Disk), got {region!r}")
+    for name in ("length", "aspect", "mass", "dome"):
+        rng = ranges[name]
+        try:
+            low, high = (float(v) for v in rng)
+        except (TypeError, ValueError):
+            raise ValueError(f"Leaves.random: {name} must be a (low, high) pair of numbers, "
+                             f"got {rng!r}") from None
+        positive = name != "dome"
+        if not (math.isfinite(low) and math.isfinite(high) and low <= high) or (
+                positive and low <= 0):
+            need = "0 < low <= high" if positive else "low <= high, both finite"
+            raise ValueError(f"Leaves.random: {name} must be a (low, high) pair with {need}, "
+                             f"got {rng!r}")
+    for name, top in (("mass_jitter", 1.0), ("stiffness_jitter", 1.0), ("stiffness", math.inf)):
+        v = ranges[name]
+        ok = not isinstance(v, bool) and isinstance(v, numbers.Real)
+        if not ok or not 0 <= float(v) < top or (name == "stiffness" and float(v) == 0):
+            span = "a positive number" if name == "stiffness" else "a number in [0, 1)"
+            raise ValueError(f"Leaves.random: {name} must be {span}, got {v!r}")
+
+
 class Leaves(AbstractBody):
     """L mass-spring leaves of one shared triangle topology.
 
@@ -182,7 +225,8 @@ class Leaves(AbstractBody):
         normal_force: ``"paper"`` (F_n = alpha_n A |v_rel| v_n, eq 9) or ``"plate"``
             (alpha_n A |v_n| v_n).
         axis_vertices: (tip, stem) vertex indices that define a leaf's body x axis, used for
-            its orientation; default (1, 4), the template's tip and stem.
+            its orientation; None: (1, 4), the tip and stem of :func:`leaf_template`'s seven
+            vertices, or (1, 0) for a mesh of another size.
     """
 
     positions: Float[Array, "L V 3"]
@@ -201,7 +245,7 @@ class Leaves(AbstractBody):
     def __init__(self, positions, triangles, masses, velocities=None, springs=None,
                  rest_lengths=None, stiffness=1.0, damping=1e-3, normal_drag=1.5,
                  tangential_drag=0.2, normal_force: NormalForce = "paper",
-                 axis_vertices=(1, 4)):
+                 axis_vertices: tuple[int, int] | None = None):
         self.positions = as_float_array("Leaves.positions", positions, ("L", "V", 3))
         n_leaves, n_verts, _ = self.positions.shape
         if n_leaves == 0:
@@ -235,7 +279,9 @@ class Leaves(AbstractBody):
             raise ValueError(
                 f"Leaves.normal_force must be 'paper' or 'plate', got {normal_force!r}")
         self.normal_force = normal_force
-        self.axis_vertices = (int(axis_vertices[0]), int(axis_vertices[1]))
+        if axis_vertices is None:
+            axis_vertices = (1, 4) if n_verts == 7 else (1, 0)
+        self.axis_vertices = _axis_vertices(axis_vertices, n_verts)
         check_positive("Leaves.masses", self.masses)
         check_positive("Leaves.rest_lengths", self.rest_lengths)
         check_positive("Leaves.stiffness", self.stiffness, allow_zero=True)
@@ -261,11 +307,9 @@ class Leaves(AbstractBody):
         +- ``stiffness_jitter``. Orientation is uniformly random, or a random yaw lying flat
         (upper face up) when ``flat``. Other keyword arguments go to :class:`Leaves`.
         """
-        if not isinstance(n, int) or n < 1:
-            raise ValueError(f"Leaves.random: n must be a positive integer, got {n!r}")
-        for name, rng in (("length", length), ("aspect", aspect), ("mass", mass), ("dome", dome)):
-            if len(rng) != 2 or not rng[0] <= rng[1]:
-                raise ValueError(f"Leaves.random: {name} must be a (low, high) pair, got {rng!r}")
+        _check_random(n, region, length=length, aspect=aspect, mass=mass, dome=dome,
+                      mass_jitter=mass_jitter, stiffness=stiffness,
+                      stiffness_jitter=stiffness_jitter)
         ranges = jnp.asarray([length, aspect, mass, dome], jnp.result_type(float))
         world, vmass, k = _random_leaf_arrays(
             key, region, n, bool(flat), ranges, jnp.asarray(mass_jitter, ranges.dtype),

@@ -120,6 +120,15 @@ def _axis_param(name, value):
     return as_param(name, value, ("K", 3))
 
 
+def _check_core_radius(name: str, core_radius) -> None:
+    """Core radii positive at every keyframe (a Track's values are named as keyframes)."""
+    if isinstance(core_radius, Track):
+        check_positive(f"{name}.core_radius", core_radius.values,
+                       axes=("keyframe", "primitive"))
+    else:
+        check_positive(f"{name}.core_radius", core_radius)
+
+
 def _group_size(name: str, centre) -> int:
     shape = param_shape(centre) if isinstance(centre, Track) else None
     if shape is None:
@@ -130,8 +139,13 @@ def _group_size(name: str, centre) -> int:
                 f"{name}.centre must have shape (K, 3), got {got}"
                 + (" (for one primitive write [[x, y, z]])" if got == (3,) else "")
             )
-        return int(arr.shape[0])
-    return int(shape[0])
+        k = int(arr.shape[0])
+    else:
+        k = int(shape[0])
+    if k == 0:
+        raise ValueError(f"{name}.centre is empty: a group needs at least one primitive "
+                         "(leave the group out of the Flow instead)")
+    return k
 
 
 class AbstractField(eqx.Module):
@@ -327,7 +341,7 @@ class AbstractLinePrimitive(AbstractPrimitive):
         return param_shape(self.centre)[0]
 
     def validate(self, name: str) -> None:
-        check_positive(f"{name}.core_radius", param_keyframe_values(self.core_radius))
+        _check_core_radius(name, self.core_radius)
         if self.axis is not None:
             check_nonzero_vectors(f"{name}.axis", param_keyframe_values(self.axis))
 
@@ -696,7 +710,7 @@ class _PointGroup(AbstractPrimitive):
         return param_shape(self.centre)[0]
 
     def validate(self, name: str) -> None:
-        check_positive(f"{name}.core_radius", param_keyframe_values(self.core_radius))
+        _check_core_radius(name, self.core_radius)
 
     def _offset(self, X, c, k):
         dx, dy, dz = X[0] - c[k, 0], X[1] - c[k, 1], X[2] - c[k, 2]
