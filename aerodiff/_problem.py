@@ -9,14 +9,20 @@ problem is simulated and solved (a scene file's ``[solve]`` table). Both live he
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import equinox as eqx
-import numpy as np
 
 from .body.base import AbstractBody
-from .design import DEFAULT_SHADOW_RATE, AbstractTarget, DesignResult, FreeParameters, solve
+from .design import (
+    DEFAULT_SHADOW_RATE,
+    AbstractTarget,
+    DesignResult,
+    FreeParameters,
+    solve,
+    success,
+)
 from .scene import Scene
 
 
@@ -82,13 +88,6 @@ class Settings:
         out = dataclasses.asdict(self)
         del out["save_every"], out["ensemble"], out["goals"]
         return out
-
-
-def success(report: list[dict], goals: Sequence[int] | None = None) -> float:
-    """The mean fraction of bodies meeting the targets ``goals`` (indices; None: all) of a
-    report (:func:`aerodiff.report`, or a solve's ``report``)."""
-    rows = report if goals is None else [report[i] for i in goals]
-    return float(np.mean([r["fraction"] for r in rows]))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

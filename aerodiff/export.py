@@ -34,7 +34,7 @@ import csv
 import dataclasses
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -44,6 +44,8 @@ import numpy as np
 from jaxtyping import Float
 
 from ._checks import positive_number
+from ._version import __version__
+from .body.leaves import leaf_triangles
 from .sim import Trajectory
 from .tracks import interpolate
 
@@ -147,7 +149,7 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
         triangles: the leaves' triangles: the :class:`~aerodiff.Scene` (or a dict of
             body groups) that was simulated, or a dict group -> (T, 3) indices; default the
             six-triangle leaf of :func:`~aerodiff.leaf_template` for leaves of 7 vertices
-            (see :func:`leaf_triangles`).
+            (see :func:`aerodiff.body.leaf_triangles`).
         particle_size: m, the size of the octahedron that stands for a particle in glTF.
 
     Returns:
@@ -332,50 +334,6 @@ def _group_data(name: str, fr: Frames, shape, up: str, triangles) -> _GroupData:
     return _GroupData(positions, q, _LeafMeshes(vertices, tris, mesh))
 
 
-def leaf_triangles(triangles, group: str, n_vertices: int,
-                   caller: str = "export") -> np.ndarray:
-    """The mesh (T, 3) of the leaves of ``group``, as int64 vertex indices in
-    [0, ``n_vertices``): one rule for exports and pictures.
-
-    Arguments:
-        triangles: the :class:`~aerodiff.Scene` that was simulated or a dict of its body
-            groups (the group's :class:`~aerodiff.Leaves` give the mesh), a dict
-            group -> (T, 3) indices, the :class:`~aerodiff.Leaves` themselves, (T, 3) indices,
-            or None: the six triangles of :func:`~aerodiff.leaf_template`, for leaves of its
-            7 vertices.
-        group: the body group's name. ``n_vertices``: vertices per leaf (V of the positions
-            (F, L, V, 3)). ``caller``: the function named in error messages.
-
-    Raises:
-        ValueError: no triangles for leaves of another vertex count than the template's,
-            a Scene or dict without ``group``, or indices that are not (T, 3) integers in range.
-    """
-    from .body.leaves import Leaves, leaf_template
-
-    if triangles is None:
-        verts, tris = leaf_template()
-        if n_vertices != len(verts):
-            raise ValueError(
-                f"{caller}: the leaves of {group!r} have {n_vertices} vertices, not the "
-                f"template's {len(verts)}: pass triangles= (the Scene that was simulated)")
-        return np.asarray(tris, dtype=np.int64)
-    bodies = getattr(triangles, "bodies", triangles)  # a Scene, or a mapping
-    if isinstance(bodies, Mapping):
-        if group not in bodies:
-            raise ValueError(f"{caller}: triangles must be a Scene or a dict with body group "
-                             f"{group!r}, got one with {sorted(bodies)}")
-        triangles = bodies[group]
-    if isinstance(triangles, Leaves):
-        triangles = triangles.triangles
-    tris = np.asarray(triangles)
-    if tris.ndim != 2 or tris.shape[0] == 0 or tris.shape[1] != 3 \
-            or not np.issubdtype(tris.dtype, np.integer) \
-            or tris.min() < 0 or tris.max() >= n_vertices:
-        raise ValueError(f"{caller}: triangles of {group!r} must be (T, 3) integer vertex "
-                         f"indices in [0, {n_vertices}), got shape {tris.shape}")
-    return tris.astype(np.int64)
-
-
 # --- writers ---------------------------------------------------------------------------------
 
 def _write_npz(path: Path, times, fps: float, up: str, data: _GroupData) -> Path:
@@ -470,7 +428,6 @@ def _octahedron(size: float):
 
 def _write_glb(g, path: Path, name: str, times, fps: float, up: str, data: _GroupData,
                particle_size: float) -> Path:
-    from . import __version__
 
     doc = g.GLTF2(asset=g.Asset(version="2.0", generator=f"aerodiff {__version__}"))
     doc.asset.extras = {"units": "m, s", "up": up, "axes": _AXES[up], "fps": fps}

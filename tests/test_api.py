@@ -69,7 +69,11 @@ SIGNATURES = {
         "= None, core_radius: 'Parameter' = 0.05, profile: 'str' = 'compact', "
         "window: 'Window | None' = None)"
     ),
-    'aerodiff.Particles': '(positions, velocities=None, mass=0.001, drag=0.002)',
+    'aerodiff.Particles': (
+        "(positions: 'ArrayLike | Sequence[Any]', velocities: 'ArrayLike | "
+        "Sequence[Any] | None' = None, mass: 'ArrayLike | Sequence[float]' = "
+        "0.001, drag: 'ArrayLike | Sequence[float]' = 0.002)"
+    ),
     'aerodiff.Path': (
         "(bodies: 'str', points, times, *, indices: 'Sequence[int] | None' = "
         "None, tolerance: 'float' = 0.25, spline: 'bool' = False, weight: "
@@ -149,8 +153,8 @@ SIGNATURES = {
     ),
     'aerodiff.scenes.stable_substeps': "(scene: 'Scene', dt: 'float') -> 'int'",
     'aerodiff.scenes.success': (
-        "(report: 'list[dict]', goals: 'Sequence[int] | None' = None) -> "
-        "'float'"
+        "(report: 'list[dict[str, Any]]', goals: 'Sequence[int] | None' = None) "
+        "-> 'float'"
     ),
     'aerodiff.scenes.cyclone_bin': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"

@@ -17,6 +17,7 @@ import aerodiff as ad
 from aerodiff import cli
 from aerodiff import export as ex
 from aerodiff import io as scene_io
+from aerodiff.body import leaf_triangles
 from aerodiff.sim import RESULTS, BodyTrajectory, Trajectory
 
 T1, DT, SAVE_EVERY = 0.4, 1 / 240, 4  # saved frames every 1/60 s
@@ -247,17 +248,17 @@ def test_leaf_triangles_one_rule_for_every_way_of_naming_them(scene):
     leaves = scene.bodies["leaves"]
     for given in (None, scene, dict(scene.bodies), {"leaves": template}, leaves, template,
                   template.tolist()):
-        tris = ex.leaf_triangles(given, "leaves", 7)
+        tris = leaf_triangles(given, "leaves", 7)
         assert tris.dtype == np.int64
         np.testing.assert_array_equal(tris, template)
     with pytest.raises(ValueError, match="dict with body group 'leaves'"):
-        ex.leaf_triangles({"dust": template}, "leaves", 7)
+        leaf_triangles({"dust": template}, "leaves", 7)
     with pytest.raises(ValueError, match=r"in \[0, 7\)"):
-        ex.leaf_triangles([[0, 1, 7]], "leaves", 7)
+        leaf_triangles([[0, 1, 7]], "leaves", 7)
     with pytest.raises(ValueError, match="integer vertex indices"):
-        ex.leaf_triangles(template.astype(float), "leaves", 7)
+        leaf_triangles(template.astype(float), "leaves", 7)
     with pytest.raises(ValueError, match=r"plot: the leaves of 'leaves' have 5 vertices"):
-        ex.leaf_triangles(None, "leaves", 5, "plot")
+        leaf_triangles(None, "leaves", 5, "plot")
 
 
 # --- NPZ and CSV ----------------------------------------------------------------------------

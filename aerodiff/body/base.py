@@ -15,6 +15,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+# the kinds of body group, as scene files and the built-in scenes' ``body=`` name them
+BODY_KINDS = ("leaves", "particles")
+
 
 class StabilityRates(eqx.Module):
     """Rates that bound a stable time step (concrete floats).

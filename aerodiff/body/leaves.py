@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import numbers
 import operator
+from collections.abc import Mapping
 from typing import Literal
 
 import equinox as eqx
@@ -442,3 +443,45 @@ class Leaves(AbstractBody):
         ex = ex / jnp.linalg.norm(ex, axis=-1, keepdims=True)
         ey = jnp.cross(ez, ex)
         return matrix_to_quaternion(jnp.stack([ex, ey, ez], -1))
+
+
+def leaf_triangles(triangles, group: str, n_vertices: int,
+                   caller: str = "export") -> np.ndarray:
+    """The mesh (T, 3) of the leaves of ``group``, as int64 vertex indices in
+    [0, ``n_vertices``): one rule for exports and pictures.
+
+    Arguments:
+        triangles: the :class:`~aerodiff.Scene` that was simulated or a dict of its body
+            groups (the group's :class:`~aerodiff.Leaves` give the mesh), a dict
+            group -> (T, 3) indices, the :class:`~aerodiff.Leaves` themselves, (T, 3) indices,
+            or None: the six triangles of :func:`~aerodiff.leaf_template`, for leaves of its
+            7 vertices.
+        group: the body group's name. ``n_vertices``: vertices per leaf (V of the positions
+            (F, L, V, 3)). ``caller``: the function named in error messages.
+
+    Raises:
+        ValueError: no triangles for leaves of another vertex count than the template's,
+            a Scene or dict without ``group``, or indices that are not (T, 3) integers in range.
+    """
+    if triangles is None:
+        verts, tris = leaf_template()
+        if n_vertices != len(verts):
+            raise ValueError(
+                f"{caller}: the leaves of {group!r} have {n_vertices} vertices, not the "
+                f"template's {len(verts)}: pass triangles= (the Scene that was simulated)")
+        return np.asarray(tris, dtype=np.int64)
+    bodies = getattr(triangles, "bodies", triangles)  # a Scene, or a mapping
+    if isinstance(bodies, Mapping):
+        if group not in bodies:
+            raise ValueError(f"{caller}: triangles must be a Scene or a dict with body group "
+                             f"{group!r}, got one with {sorted(bodies)}")
+        triangles = bodies[group]
+    if isinstance(triangles, Leaves):
+        triangles = triangles.triangles
+    tris = np.asarray(triangles)
+    if tris.ndim != 2 or tris.shape[0] == 0 or tris.shape[1] != 3 \
+            or not np.issubdtype(tris.dtype, np.integer) \
+            or tris.min() < 0 or tris.max() >= n_vertices:
+        raise ValueError(f"{caller}: triangles of {group!r} must be (T, 3) integer vertex "
+                         f"indices in [0, {n_vertices}), got shape {tris.shape}")
+    return tris.astype(np.int64)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from .._checks import as_float_array, check_positive, is_concrete
 from .base import AbstractBody, StabilityRates, from_component_major, to_component_major
@@ -36,7 +39,10 @@ class Particles(AbstractBody):
     mass: Float[Array, " N"]
     drag: Float[Array, " N"]
 
-    def __init__(self, positions, velocities=None, mass=1e-3, drag=2e-3):
+    def __init__(self, positions: ArrayLike | Sequence[Any],
+                 velocities: ArrayLike | Sequence[Any] | None = None,
+                 mass: ArrayLike | Sequence[float] = 1e-3,
+                 drag: ArrayLike | Sequence[float] = 2e-3):
         self.positions = as_float_array("Particles.positions", positions, ("N", 3))
         n = self.positions.shape[0]
         if n == 0:

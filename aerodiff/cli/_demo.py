@@ -69,7 +69,7 @@ def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool
         "bodies": motions,
         "timing": {"build_s": round(build_s, 3), **timing,
                    "total_s": round(time.perf_counter() - t_start, 3)},
-        "result": {"successful": ok, "message": RESULTS[traj.result] or "successful"},
+        "result": {"successful": ok, "message": traj.message},
     }
     summary_path.write_text(json_text(summary) + "\n")
     if animation and ok:

@@ -104,10 +104,10 @@ def target_name(target: AbstractTarget) -> str:
     return target.name or target.label
 
 
-def success(rows: list[dict[str, Any]], goals: Sequence[int] | None = None) -> float:
+def success(report: list[dict[str, Any]], goals: Sequence[int] | None = None) -> float:
     """The mean fraction of bodies meeting the targets ``goals`` (indices; None: all) of a
     report (:func:`~aerodiff.report`, or a solve's ``report``)."""
-    rows = rows if goals is None else [rows[i] for i in goals]
+    rows = report if goals is None else [report[i] for i in goals]
     return float(np.mean([r["fraction"] for r in rows])) if rows else 0.0
 
 

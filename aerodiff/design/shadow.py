@@ -74,7 +74,7 @@ def shadow_trajectory(traj: Trajectory, flow: Flow, gravity: Float[Array, "3"],
             x, v = carry
             dt = h[k]
             # Flow.velocity's t is unannotated (inferred float); it takes a traced time
-            u = flow.velocity(x, times[k])  # pyright: ignore[reportArgumentType]
+            u = flow.velocity(x, times[k])
             v_new = v + dt * (rate * (u - v) + gravity[None])
             # Forward values are the body's own; the corrections carry no derivatives.
             v_new = v_new + jax.lax.stop_gradient(v_frames[k] - v_new)

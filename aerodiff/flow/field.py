@@ -67,7 +67,8 @@ class Flow(AbstractField):
             return zero, zero, zero
         return acc
 
-    def velocity(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
+    def velocity(self, x: Float[ArrayLike, "... 3"], t: float | Array = 0.0
+                 ) -> Float[Array, "... 3"]:
         """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` in s."""
         return self(x, t)
 

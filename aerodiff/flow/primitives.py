@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -39,7 +41,7 @@ from .window import Window
 
 Components = tuple[Array, Array, Array]
 # a primitive's parameter as given: constant numbers (the group's shape) or a keyframed Track
-Parameter = ArrayLike | Track
+Parameter = ArrayLike | Sequence[Any] | Track
 INV_2PI = 1.0 / (2.0 * math.pi)
 INV_4PI = 1.0 / (4.0 * math.pi)
 # Above this many primitives in one group the loop over them is rolled (lax.fori_loop):
@@ -171,7 +173,8 @@ class AbstractField(eqx.Module):
         u, v, w = self.velocity_terms(X, t)
         return jnp.broadcast_to(u, shape), jnp.broadcast_to(v, shape), jnp.broadcast_to(w, shape)
 
-    def __call__(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
+    def __call__(self, x: Float[ArrayLike, "... 3"], t: float | Array = 0.0
+                 ) -> Float[Array, "... 3"]:
         """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` (s)."""
         return jnp.stack(self.velocity_components(split(x), t), axis=-1)
 

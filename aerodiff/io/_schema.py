@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 
+from ..body import BODY_KINDS as BODY_KINDS
 from ..design import Avoid, Capture, Keyframe
 from ..design import Path as PathTarget
 from ..flow.primitives import (
@@ -23,7 +24,6 @@ FLOW_KINDS = {cls.__name__: cls for cls in (Uniform, LineSource, LineVortex, Spi
 REGION_KINDS = {"point": Point, "sphere": Sphere, "box": Box, "cylinder": Cylinder,
                 "disk": Disk}
 TARGET_KINDS = {"keyframe": Keyframe, "path": PathTarget, "capture": Capture, "avoid": Avoid}
-BODY_KINDS = ("leaves", "particles")
 # the top-level keys and tables of a scene file
 TOP_LEVEL = ("description", "gravity", "flow", "bodies", "ground", "targets", "free", "solve",
              "holdout")

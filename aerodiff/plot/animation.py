@@ -12,8 +12,8 @@ from collections.abc import Sequence
 import jax.numpy as jnp
 import numpy as np
 
+from ..body import leaf_triangles
 from ..body.contact import Ground
-from ..export import leaf_triangles
 from ..sim import Trajectory
 from ..tracks import interpolate
 from ._axes import (

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..body import leaf_triangles
 from ..body.contact import Ground
-from ..export import leaf_triangles
 from ..sim import Trajectory
 from ._axes import (
     PROJECTIONS,
@@ -86,7 +86,7 @@ def leaves(traj: Trajectory, group: str = "leaves", frames=None, ax=None, *,
             to front).
         triangles: the leaves' mesh: the scene, the :class:`~aerodiff.Leaves` group, or
             (T, 3) vertex indices; default the paper's six-triangle leaf for 7 vertices
-            (see :func:`aerodiff.export.leaf_triangles`).
+            (see :func:`aerodiff.body.leaf_triangles`).
         scale: enlarge each leaf about its centre (leaves are a few cm in a scene of metres).
         light: direction (3,) of the light; each triangle's colour is its frame's colour
             times ``ambient + (1 - ambient) |n . light|`` (two-sided: leaves are thin).

@@ -8,11 +8,11 @@ from typing import Any
 import jax
 
 from .._problem import Settings
+from ..body import BODY_KINDS
 from ..body.base import AbstractBody
 from ..body.leaves import Leaves
 from ..body.particles import Particles
 from ..geometry import AbstractRegion
-from ..io import BODY_KINDS
 from ..scene import Scene
 from ._registry import stable_substeps
 
@@ -21,7 +21,7 @@ LEAF_SPRINGS = {"stiffness": 30.0, "damping": 0.01}
 
 
 def check_body(body: str) -> str:
-    """``body`` if it is a kind of body group (:data:`aerodiff.io.BODY_KINDS`)."""
+    """``body`` if it is a kind of body group (:data:`aerodiff.body.BODY_KINDS`)."""
     if body not in BODY_KINDS:
         raise ValueError(f"body must be one of {BODY_KINDS}, got {body!r}")
     return body
@@ -43,8 +43,7 @@ def draw_bodies(body: str, n: int, seed: int, region: AbstractRegion, *,
     mass = jax.random.uniform(k_mass, (n,), minval=1e-3, maxval=1.5e-3)
     fall = jax.random.uniform(k_fall, (n,), minval=1.4, maxval=2.6)
     # Particles' mass and drag take arrays; unannotated, their float defaults type them
-    return Particles(region.sample(k_pos, n), mass=mass,  # pyright: ignore[reportArgumentType]
-                     drag=mass * 9.81 / fall)  # pyright: ignore[reportArgumentType]
+    return Particles(region.sample(k_pos, n), mass=mass, drag=mass * 9.81 / fall)
 
 
 def recipes(body: str, n: int, seed: int, region: AbstractRegion, *,

@@ -104,7 +104,8 @@ def test_summary_has_the_scene_settings_and_results(summary):
     # compile_s is 0 when this process compiled the same simulation before
     assert 0 <= timing["compile_s"] <= timing["wall_s"] <= timing["total_s"]
     assert timing["wall_s"] > 0
-    assert summary["result"] == {"successful": True, "message": "successful"}
+    assert summary["result"] == {"successful": True,
+                                 "message": "successful: every saved frame is finite"}
 
 
 def test_summary_motion_matches_the_trajectory(summary):

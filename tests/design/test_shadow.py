@@ -127,7 +127,7 @@ def test_shadow_solve_catches_more_six_triangle_leaves():
     few flips of chaotic flights hide the trend). Without the problem's second draw, which
     would double the test's time."""
     p = scenes.problem("cyclone_bin", small=True, n=30, body="leaves", max_steps=12)
-    assert p.options["gradients"] == "shadow" and len(p.ensemble) == scenes.LEAF_ENSEMBLE
+    assert p.settings.gradients == "shadow" and len(p.ensemble) == scenes.LEAF_ENSEMBLE
     kwargs = {**p.solve_kwargs(), "verbose": False}
     del kwargs["ensemble"]
     res = ad.solve(p.scene, p.targets, p.free, **kwargs)

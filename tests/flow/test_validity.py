@@ -70,7 +70,9 @@ def test_values_jacobians_and_parameter_gradients_are_finite():
 
         flow = ad.Flow(groups)
         v = jax.vmap(per_group, (None, 0))(flow, x)
-        jac = jax.vmap(jax.jacfwd(per_group, argnums=1), (None, 0))(flow, x)
+        # forward mode along one direction: a NaN in any entry of dv/dx shows in it
+        direction = jnp.broadcast_to(jnp.array([0.6, -0.48, 0.64], x.dtype), x.shape)
+        jac = jax.jvp(lambda y: jax.vmap(per_group, (None, 0))(flow, y), (x,), (direction,))[1]
         # per point and group (a sum could hide a NaN behind an overflow elsewhere)
         grads = jax.vmap(lambda xi: eqx.filter_grad(
             lambda f: jnp.sum(per_group(f, xi)))(flow))(x)

@@ -143,7 +143,7 @@ def test_the_settings_pass_the_stability_check_and_need_their_substeps(full, sma
 def test_small_leaves_run_finite(small):
     _, settings, traj = small
     assert bool(np.all(np.asarray(traj.finite)))
-    assert traj.message == ""
+    assert traj.result == ad.RESULTS.successful
     assert np.asarray(traj.times)[-1] == pytest.approx(settings.t1)
 
 
