@@ -95,11 +95,19 @@ def _check_shadowed(free: FreeParameters, gradients: str) -> None:
 
 def _check_fits(free: FreeParameters, scene: Scene) -> None:
     """Refuse free parameters made for another scene (no bare KeyError after compiling)."""
+    from .catalogue import Catalogue
+
+    names = set(Catalogue.of(scene).leaves)
+    missing = [n for group in free.tied for n in group if n not in names]
+    if missing:
+        raise ValueError(f"solve: free names {', '.join(missing)}, which this scene does not "
+                         "have: make the free parameters from this scene, free(scene, ...)")
     try:
         free.apply(scene, free.initial())
-    except (KeyError, ValueError, TypeError, AttributeError) as e:
-        raise ValueError(f"solve: free does not fit this scene (was it made from another "
-                         f"one?): {e}") from None
+    except (KeyError, ValueError, TypeError, AttributeError):
+        raise ValueError("solve: free does not fit this scene (its shapes differ from the "
+                         "scene's): make the free parameters from this scene, free(scene, ...)"
+                         ) from None
 
 
 def _check_solver_options(max_steps: Any, rtol: Any, atol: Any, regularisation: Any) -> None:

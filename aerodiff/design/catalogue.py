@@ -116,11 +116,13 @@ class Catalogue:
                 + ", ".join(under)
             )
         close = difflib.get_close_matches(name, valid, n=3)
-        hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-        raise ValueError(
-            f"free: the scene has no parameter {name!r}.{hint} The names that can be free "
-            "are: " + ", ".join(valid)
-        )
+        if close:
+            hint = f" Did you mean {' or '.join(repr(c) for c in close)}?"
+        else:  # the owners, not every name: a scene has dozens
+            owners = sorted({".".join(v.split(".")[:2]) for v in valid})
+            hint = (" A parameter is named <owner>.<field>; the owners are "
+                    + ", ".join(owners) + ".")
+        raise ValueError(f"free: the scene has no parameter {name!r}.{hint}")
 
     def path(self, name: str) -> LeafPath:
         """The resolved path of ``name`` (see :meth:`canonical`)."""

@@ -148,6 +148,10 @@ def free(
         claims.add_free(n)
     for tie in _as_ties(ties):
         claims.add_tie(tie)
+    for label, table in (("bounds", bounds), ("scale", scale)):
+        if table is not None and not isinstance(table, Mapping):
+            raise TypeError(f"free: {label} must be a dict keyed by the free names, e.g. "
+                            f"{{{(names or ('flow.wind.velocity',))[0]!r}: ...}}, got {table!r}")
     tables = {"bounds": dict(bounds or {}), "scale": dict(scale or {})}
     for label, table in tables.items():
         claims.check_table(label, table)

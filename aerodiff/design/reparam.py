@@ -45,6 +45,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from .._checks import brief
+
 VECTOR_FIELDS = frozenset({
     "centre", "axis", "moment", "velocity", "velocities", "positions", "gravity", "normal",
     "lo", "hi",
@@ -319,13 +321,13 @@ def _as_side(name: str, which: str, value: Any, shape: tuple[int, ...],
     """A bound side as an array of the parameter's shape, or None for an open side."""
     if value is None:
         return None
-    arr = np.asarray(value, dtype=float)
+    arr = _numbers(f"bounds[{name!r}] {which}", value)
     if arr.ndim == 0 and math.isinf(float(arr)):
         return None
     if not np.all(np.isfinite(arr)):
         raise ValueError(
             f"free: bounds[{name!r}] {which} must be finite numbers or None for an open side, "
-            f"got {arr!r}"
+            f"got {brief(arr)}"
         )
     try:
         arr = np.broadcast_to(arr, shape)
@@ -350,8 +352,19 @@ def auto_scale(field: str, p0: np.ndarray) -> np.ndarray:
     return np.maximum(mag, SCALE_FLOOR * big)
 
 
+def _numbers(what: str, value: Any) -> np.ndarray:
+    """``value`` as float64 numbers, or a TypeError naming ``what`` (never numpy's own)."""
+    if isinstance(value, str | bool) or value is None:
+        raise TypeError(f"free: {what} must be a number or an array of numbers, got {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"free: {what} must be a number or an array of numbers, "
+                        f"got {value!r}") from None
+
+
 def _user_scale(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = _numbers(f"scale[{name!r}]", value)
     try:
         arr = np.broadcast_to(arr, shape)
     except ValueError:
@@ -360,7 +373,7 @@ def _user_scale(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
             f"parameter's shape {tuple(shape)}"
         ) from None
     if not np.all(np.isfinite(arr) & (arr > 0)):
-        raise ValueError(f"free: scale[{name!r}] must be positive and finite, got {arr!r}")
+        raise ValueError(f"free: scale[{name!r}] must be positive and finite, got {brief(arr)}")
     return arr
 
 

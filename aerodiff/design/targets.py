@@ -688,6 +688,9 @@ def report(targets: Sequence[AbstractTarget], traj: Trajectory) -> list[dict]:
     """Per target: ``{"target": label, "bodies": group, "met": n, "total": B, "fraction": n/B}``
     (needs a concrete trajectory)."""
     targets = _check_targets(targets)
+    if not isinstance(traj, Trajectory):
+        raise TypeError(f"traj must be the Trajectory of a simulation, got "
+                        f"{type(traj).__name__}")
     rows = []
     for t, met in zip(targets, _met_all(targets, traj), strict=True):
         met = np.asarray(met)
@@ -704,6 +707,9 @@ def _met_all(targets, traj):
 
 
 def _check_targets(targets) -> list[AbstractTarget]:
+    if isinstance(targets, Trajectory):
+        raise TypeError("targets must be targets (Keyframe, Path, Capture, Avoid), got a "
+                        "Trajectory: the targets come first, report(targets, traj)")
     if isinstance(targets, AbstractTarget):
         targets = [targets]
     targets = list(targets)

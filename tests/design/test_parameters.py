@@ -90,14 +90,18 @@ def test_names_resolve_to_the_scene_arrays(scene, name):
     assert set(changed) <= aliases
 
 
-def test_unknown_names_list_the_valid_ones(scene):
+def test_unknown_names_suggest_the_closest_or_name_the_owners(scene):
     with pytest.raises(ValueError, match=r"no parameter 'flow.cyclone.strenght'") as e:
         free(scene, "flow.cyclone.strenght")
     text = str(e.value)
     assert "Did you mean 'flow.cyclone.strength'" in text
-    for name in ("flow.wind.velocity", "flow.gust.strength.times", "bodies.dust.drag",
-                 "gravity", "ground.height"):
-        assert name in text
+    assert text.endswith("?") and "bodies.dust.drag" not in text  # not a list of dozens
+    with pytest.raises(ValueError, match=r"no parameter 'xyz'") as e:
+        free(scene, "xyz")
+    text = str(e.value)
+    for owner in ("flow.wind", "flow.gust", "bodies.dust", "gravity", "ground.height"):
+        assert owner in text
+    assert "flow.gust.strength.times" not in text
     with pytest.raises(ValueError, match="fixed vertical"):
         free(scene, "flow.upright.axis")
     with pytest.raises(ValueError, match=r"its parameters are: flow.cyclone.axis"):
@@ -249,6 +253,20 @@ def test_bounds_that_exclude_the_initial_value_are_refused(scene):
         free(scene, "flow.cyclone.centre", bounds={"flow.cyclone.centre": ([0, 0], None)})
     with pytest.raises(ValueError, match="positive"):
         free(scene, "flow.wind.velocity", scale={"flow.wind.velocity": 0.0})
+
+
+def test_bounds_and_scales_of_the_wrong_kind_are_named(scene):
+    """No numpy or dict internals leak: the table and the name are in the message."""
+    with pytest.raises(TypeError, match="bounds must be a dict keyed by the free names"):
+        free(scene, "flow.cyclone.strength", bounds="0..3")
+    with pytest.raises(TypeError, match="scale must be a dict"):
+        free(scene, "flow.cyclone.strength", scale=2.0)
+    with pytest.raises(ValueError, match=r"bounds\['flow.cyclone.strength'\] must be a pair"):
+        free(scene, "flow.cyclone.strength", bounds={"flow.cyclone.strength": "0..3"})
+    with pytest.raises(TypeError, match=r"bounds\['flow.cyclone.strength'\] lo must be a number"):
+        free(scene, "flow.cyclone.strength", bounds={"flow.cyclone.strength": ("low", None)})
+    with pytest.raises(TypeError, match=r"scale\['flow.cyclone.strength'\] must be a number"):
+        free(scene, "flow.cyclone.strength", scale={"flow.cyclone.strength": "big"})
 
 
 def test_ties_move_together(scene):

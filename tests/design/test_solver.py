@@ -187,7 +187,7 @@ def test_bad_input_is_refused_before_tracing():
         solve(scene, [target], fp, T1, DT, regularisation="a")
     other = ad.Scene(ad.Flow(breeze=ad.Uniform([1.0, 0.0, 0.0])), scene.bodies,
                      gravity=(0.0, 0.0, 0.0))
-    with pytest.raises(ValueError, match="free does not fit this scene"):
+    with pytest.raises(ValueError, match=r"free names .*which this scene does not have"):
         solve(other, [target], fp, T1, DT)
     with pytest.raises(ValueError, match="ensemble member"):
         solve(scene, [target], fp, T1, DT,

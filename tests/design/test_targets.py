@@ -382,6 +382,10 @@ def test_report_and_residual_vector():
     np.testing.assert_allclose(r, jnp.concatenate([res(cap, tr), res(key, tr)]))
     with pytest.raises(TypeError, match=r"targets\[1\]"):
         residual_vector([cap, "capture"], tr)
+    with pytest.raises(TypeError, match=r"the targets come first, report\(targets, traj\)"):
+        report(tr, [cap, key])  # type: ignore[arg-type]  # the mistake under test
+    with pytest.raises(TypeError, match="traj must be the Trajectory"):
+        report([cap], [cap])
 
 
 # --- bad input -------------------------------------------------------------------------------
