@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import scenes
+from .. import io, scenes
 from .._output import say
 from .._version import __version__
 from ..scene import Scene
@@ -26,7 +26,9 @@ from ._report import (
     scene_line,
     solve_report,
 )
+from ._safe import EXIT_INTERRUPTED, warner, write_optional, write_whole
 
+_WARN = warner("demo")
 
 def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool = False,
          seed: int = 0, animation: bool = True, body: str | None = None) -> int:
@@ -129,18 +131,34 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
         say(f"the goal: {labels}: {met['after']:.0%} met"
             + (f", {met['holdout']:.0%} held out" if met["holdout"] is not None else "")
             + "; the other targets only shape the solve")
-    out.mkdir(parents=True, exist_ok=True)
-    png, report_path = out / "trajectories.png", out / "report.json"
-    say(f"writing {png} and {report_path} ...")
-    write_before_after(png, problem, result, name)
+    png, report_path, solved_path = (out / "trajectories.png", out / "report.json",
+                                     out / "solved.toml")
     report = {"scene": name, "description": scenes.describe(name),
               "aerodiff_version": __version__, "seed": seed, "small": small, **report,
               "wall_s": round(time.perf_counter() - t0, 3)}
-    report_path.write_text(json_text(jsonable(report)) + "\n")
-    if animation:
-        write_animation(out / "animation.gif", result.trajectory, result.scene,
-                        problem.targets, small)
-    return exit_status(result, out, say)
+
+    def design_files() -> None:  # the solved design first, each file whole
+        out.mkdir(parents=True, exist_ok=True)
+        say(f"writing {solved_path}, {report_path} and {png} ...")
+        io.save(io.with_solution(problem, result), solved_path)
+        report_path.write_text(json_text(jsonable(report)) + "\n")
+
+    interrupted = write_whole(design_files)
+    if not interrupted:
+        steps: list[tuple[str, Callable[[], object]]] = [
+            (png.name, lambda: write_before_after(png, problem, result, name))]
+        if animation:
+            steps.append(("animation.gif", lambda: write_animation(
+                out / "animation.gif", result.trajectory, result.scene, problem.targets,
+                small)))
+        interrupted = write_optional(steps, _WARN)[1]
+    status = exit_status(result, out, say)
+    if interrupted:
+        say(f"interrupted: the solved design is in {out} (exit status {EXIT_INTERRUPTED})")
+        return EXIT_INTERRUPTED
+    return status
+
+
 
 
 @contextlib.contextmanager

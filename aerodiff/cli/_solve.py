@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -18,8 +19,10 @@ from ..scene import Scene
 from ..sim import SimulationError, Trajectory
 from ._pictures import write_before_after
 from ._report import exit_status, json_text, jsonable, scene_line, solve_report
+from ._safe import EXIT_INTERRUPTED, warner, write_optional, write_whole
 
 Say = Callable[[str], None]
+_WARN = warner("solve")
 
 
 def solve(scene_file: Path | str, *, out: Path | str | None = None,
@@ -62,16 +65,39 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     try:
         result = problem.solve(max_steps=settings.max_steps, verbose=not quiet)
     except (ValueError, TypeError, SimulationError) as e:  # e.g. too stiff for dt
-        return _fail(f"{scene_file}: {e}")
+        return _fail(f"{scene_file}: {in_scene_file_terms(str(e))}")
     except KeyboardInterrupt:  # before the solver started: there is no design to keep
         print("aerodiff solve: interrupted before the solve started; nothing written",
               file=sys.stderr, flush=True)
         return 130
-    _write(out, scene_file, problem, result, settings, export=export, fps=fps, tell=tell)
+    interrupted = _write(out, scene_file, problem, result, settings, export=export,
+                         fps=fps, tell=tell)
     if quiet:  # the solve printed these already otherwise
         for row in result.report:
             say(f"  {row['target']}: {row['met']}/{row['total']} met")
-    return exit_status(result, out, say)
+    status = exit_status(result, out, say)
+    if interrupted:
+        say(f"interrupted: the solved design is in {out} (exit status {EXIT_INTERRUPTED})")
+        return EXIT_INTERRUPTED
+    return status
+
+
+# the simulator's and the solver's advice names Python arguments; a scene file has keys
+_SCENE_FILE_TERMS = (
+    (re.compile(r"\bsubsteps ?= ?(\d+)"), r"[solve] substeps = \1"),
+    (re.compile(r"\(or dt <= ([0-9.e+-]+)\)"), r"(or [solve] dt <= \1)"),
+    (re.compile(r",? or pass check_stability=False"), ""),
+    (re.compile(r"\bmax_steps ?= ?(\d+)"), r"[solve] max_steps = \1"),
+    (re.compile(r"gradients='(\w+)'"), r'[solve] gradients = "\1"'),
+)
+
+
+def in_scene_file_terms(message: str) -> str:
+    """``message`` with the advice given in scene-file keys (``[solve] substeps = 7``)
+    rather than the Python arguments (``substeps=7``) a command-line user never wrote."""
+    for pattern, replacement in _SCENE_FILE_TERMS:
+        message = pattern.sub(replacement, message)
+    return message
 
 
 def _fail(message: str) -> int:
@@ -104,33 +130,51 @@ def _describe_problem(problem: Problem, settings: Settings, tell: Say) -> None:
 
 
 def _write(out: Path, scene_file: Path, problem: Problem, result: DesignResult,
-           settings: Settings, *, export: Path | str | None, fps: float, tell: Say) -> None:
-    """Write the solved scene, the picture, the export (if asked for) and the report; a
-    file that cannot be written warns and costs none of the others."""
-    out.mkdir(parents=True, exist_ok=True)
+           settings: Settings, *, export: Path | str | None, fps: float, tell: Say) -> bool:
+    """Write the solved scene and the report first (Ctrl-C held back until each is whole),
+    then the picture and the export (if asked for); a file that cannot be written warns and
+    costs none of the others. Returns whether Ctrl-C skipped some of the latter."""
     solved_path, report_path, png = (out / "solved.toml", out / "report.json",
                                      out / "trajectories.png")
-    tell(f"writing {solved_path}, {report_path} and {png} ...")
     written: dict[str, str | list[str]] = {}
-    try:
-        io.save(io.with_solution(problem, result), solved_path)
-        written["solved"] = solved_path.name
-    except ValueError as e:  # a solved value a scene file cannot hold: keep the rest
-        print(f"aerodiff solve: warning: {solved_path} not written: {e}", file=sys.stderr)
-    try:
-        write_before_after(png, problem, result, scene_file.name)
-        written["picture"] = png.name
-    except Exception as e:  # a picture must never cost the solved design and its report
-        print(f"aerodiff solve: warning: {png} not written: {e!r}", file=sys.stderr)
-    if export is not None:
-        exported = export_trajectory(Path(export), result.trajectory, problem.scene, fps, tell)
-        if exported:
-            written["export"] = exported
-    written["report"] = report_path.name
     report = {"scene_file": str(scene_file), "aerodiff_version": __version__,
               **solve_report(problem, result),
               "settings": dataclasses.asdict(settings), "files": written}
-    report_path.write_text(json_text(jsonable(report)) + "\n")
+
+    def design_files() -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        tell(f"writing {solved_path}, {report_path} and {png} ...")
+        try:
+            io.save(io.with_solution(problem, result), solved_path)
+            written["solved"] = solved_path.name
+        except ValueError as e:  # a solved value a scene file cannot hold: keep the rest
+            _WARN(f"{solved_path} not written: {e}")
+        written["report"] = report_path.name
+        report_path.write_text(json_text(jsonable(report)) + "\n")
+
+    if write_whole(design_files):
+        return True
+    exported: list[str] = []
+
+    def export_files() -> None:
+        assert export is not None
+        exported.extend(export_trajectory(Path(export), result.trajectory, problem.scene,
+                                          fps, tell))
+
+    steps: list[tuple[str, Callable[[], object]]] = [
+        (png.name, lambda: write_before_after(png, problem, result, scene_file.name))]
+    if export is not None:
+        steps.append((f"the export into {export}", export_files))
+    done, interrupted = write_optional(steps, _WARN)
+    if png.name in done:
+        written["picture"] = png.name
+    if exported:
+        written["export"] = exported
+    # the report lists the files that were written
+    interrupted |= write_whole(lambda: report_path.write_text(json_text(jsonable(report)) + "\n"))
+    return interrupted
+
+
 
 
 def export_trajectory(folder: Path, traj: Trajectory, scene: Scene, fps: float,
@@ -148,6 +192,6 @@ def export_trajectory(folder: Path, traj: Trajectory, scene: Scene, fps: float,
         paths = trajectory_export.export(traj, folder, fps=fps, formats=formats,
                                          triangles=scene)
     except Exception as e:  # an export must never cost the solved design and its report
-        print(f"aerodiff solve: warning: export to {folder} failed: {e!r}", file=sys.stderr)
+        _WARN(f"export to {folder} failed: {e!r}")
         return []
     return [str(p) for p in paths]

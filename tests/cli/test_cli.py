@@ -3,6 +3,7 @@
 import contextlib
 import io
 import json
+import re
 import runpy
 import sys
 from pathlib import Path
@@ -265,9 +266,12 @@ def test_solve_succeeds_and_shows_progress(solved):
                                                 "trajectories.png"}
 
 
-def test_a_closed_output_does_not_cost_the_solved_design(tmp_path):
-    """`aerodiff solve ... | tee log` and the reader goes away (Ctrl-C kills tee first):
-    the solve goes on without its progress lines and writes its files."""
+def test_ctrl_c_and_a_closed_output_do_not_cost_the_solved_design(tmp_path):
+    """`aerodiff solve ... | tee log`, and Ctrl-C as the files are being written: Ctrl-C
+    kills tee first, so every later line meets a broken pipe, and the interrupt reaches
+    aerodiff while it writes. The solved scene file and the report are written whole all
+    the same (the interrupt waits for them); only the picture may be skipped."""
+    import signal
     import subprocess
 
     scene_file = tmp_path / "scene.toml"
@@ -275,12 +279,56 @@ def test_a_closed_output_does_not_cost_the_solved_design(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "aerodiff", "solve", str(scene_file),
                              "--out", str(tmp_path / "out")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    assert proc.stdout.readline().startswith(b"aerodiff")
-    proc.stdout.close()  # the reader is gone: every later line meets a broken pipe
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if line.startswith(b"writing "):
+            break
+    proc.send_signal(signal.SIGINT)
+    proc.stdout.close()  # the reader is gone
     _, stderr = proc.communicate(timeout=300)
-    assert proc.returncode == 0, stderr.decode()[-2000:]
-    assert (tmp_path / "out" / "solved.toml").exists()
-    assert (tmp_path / "out" / "report.json").exists()
+    assert proc.returncode in (0, 130), stderr.decode()[-2000:]
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["result"]["successful"] and report["files"]["solved"] == "solved.toml"
+    solved = scene_io.load(tmp_path / "out" / "solved.toml")
+    np.testing.assert_allclose(solved.scene.flow["wind"].velocity,
+                               report["parameters"]["after"]["flow.wind.velocity"], rtol=1e-5)
+
+
+def test_ctrl_c_while_drawing_keeps_the_design_and_says_so(tmp_path, monkeypatch):
+    """Ctrl-C while the picture is drawn: the design files are there, the picture is not,
+    the report does not list it, and the exit status is the shell's 130."""
+    from aerodiff.cli import _solve
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_solve, "write_before_after", interrupted)
+    scene_file = tmp_path / "scene.toml"
+    scene_file.write_text(SOLVE_TOML)
+    status, stdout, stderr = run(["solve", str(scene_file), "--out", str(tmp_path / "out"),
+                                  "--quiet", "--max-steps", "2"])
+    assert status == 130, stdout + stderr
+    assert "interrupted: not written: trajectories.png" in stderr
+    assert "interrupted: the solved design is in" in stdout
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert "picture" not in report["files"] and report["files"]["solved"] == "solved.toml"
+    assert (tmp_path / "out" / "solved.toml").is_file()
+    assert not (tmp_path / "out" / "trajectories.png").exists()
+
+
+def test_interrupts_are_held_until_a_design_file_is_whole():
+    import os
+    import signal
+
+    from aerodiff.cli._safe import interrupts_held
+
+    finished = []
+    with pytest.raises(KeyboardInterrupt):
+        with interrupts_held():
+            os.kill(os.getpid(), signal.SIGINT)
+            finished.append(True)  # the block runs to its end first
+    assert finished == [True]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_solved_scene_file_holds_the_solved_design(solved):
@@ -385,6 +433,9 @@ def test_bad_scene_file_fails_with_status_2_and_writes_nothing(tmp_path, change,
     assert status == 2
     assert stderr.startswith(f"aerodiff solve: error: {scene_file}") and message in stderr
     assert not (tmp_path / "out").exists()
+    if message == "too stiff":  # the advice names the scene file's keys, not Python's
+        assert re.search(r"\[solve\] substeps = \d+", stderr), stderr
+        assert "check_stability" not in stderr and "substeps=" not in stderr
 
 
 @pytest.mark.parametrize("argv, message", [
