@@ -134,9 +134,9 @@ def _check_core_radius(name: str, core_radius) -> None:
 def _group_size(name: str, centre) -> int:
     shape = param_shape(centre) if isinstance(centre, Track) else None
     if shape is None:
-        arr = jnp.asarray(centre) if not isinstance(centre, str) else None
-        if arr is None or arr.ndim != 2 or arr.shape[-1] != 3:
-            got = tuple(arr.shape) if arr is not None else repr(centre)
+        arr = as_float_array(f"{name}.centre", centre)
+        if arr.ndim != 2 or arr.shape[-1] != 3:
+            got = tuple(arr.shape)
             raise ValueError(
                 f"{name}.centre must have shape (K, 3), got {got}"
                 + (" (for one primitive write [[x, y, z]])" if got == (3,) else "")
