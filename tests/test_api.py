@@ -153,8 +153,8 @@ SIGNATURES = {
     ),
     'aerodiff.scenes.stable_substeps': "(scene: 'Scene', dt: 'float') -> 'int'",
     'aerodiff.scenes.success': (
-        "(report: 'list[dict[str, Any]]', goals: 'Sequence[int] | None' = None) "
-        "-> 'float'"
+        "(report: 'list[dict[str, Any]]', goals: 'Sequence[int] | None' = None)"
+        " -> 'float'"
     ),
     'aerodiff.scenes.cyclone_bin': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
@@ -239,28 +239,6 @@ SIGNATURES = {
     'aerodiff.export.frame_times': (
         '(t0: \'float\', t1: \'float\', fps: \'float\') -> "Float[np.ndarray, \' K\']"'
     ),
-    'aerodiff.design.free': (
-        "(scene: 'Scene', *names: 'str', bounds: 'Mapping[str, tuple] | None' ="
-        " None, ties: 'Sequence[Sequence[str]]' = (), scale: 'Mapping[str, "
-        "object] | None' = None) -> 'FreeParameters'"
-    ),
-    'aerodiff.design.solve': (
-        "(scene: 'Scene', targets: 'Sequence[AbstractTarget]', free: "
-        "'FreeParameters', t1: 'float', dt: 'float', *, solver: 'str | "
-        "optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser' = "
-        "'levenberg_marquardt', rtol: 'float' = 0.0001, atol: 'float' = 1e-06, "
-        "max_steps: 'int' = 40, substeps: 'int' = 1, frame_rate: 'float' = "
-        "60.0, checkpoint: 'str' = 'nested', regularisation: 'float' = 0.0, "
-        "jac: 'str' = 'auto', gradients: 'str' = 'exact', shadow_rate: 'float' "
-        "= 1.0, ensemble: 'Sequence[dict] | None' = None, holdout: 'dict | "
-        "None' = None, patience: 'int' = 8, goals: 'Sequence[int] | None' = "
-        "None, goal_fraction: 'float' = 1.0, verbose: 'bool' = True, callback: "
-        "'Callable[..., Any] | None' = None) -> 'DesignResult'"
-    ),
-    'aerodiff.design.report': (
-        "(targets: 'Sequence[AbstractTarget]', traj: 'Trajectory') -> "
-        "'list[dict]'"
-    ),
     'aerodiff.design.residual_vector': (
         "(targets: 'Sequence[AbstractTarget]', traj: 'Trajectory') -> "
         '"Float[Array, \' R\']"'
@@ -288,6 +266,12 @@ def test_signatures_users_call():
         if got != expected:
             changed[dotted] = got
     assert not changed, changed
+
+
+def test_the_design_verbs_are_the_top_level_ones():
+    """aerodiff.design re-exports the verbs: the same functions, pinned once above."""
+    for name in ("free", "solve", "report"):
+        assert getattr(ad.design, name) is getattr(ad, name)
 
 
 def test_no_public_name_hides_a_module():
