@@ -150,11 +150,16 @@ def _targets(root: Where, tables, scene: Scene,
     return targets
 
 
-def _flow_group(source: str, name: str, table) -> AbstractPrimitive:
-    at = Where(source, f"[flow.{name}]")
+def _kinded_table(source: str, name: str, table) -> Where:
+    """Where the table ``[name]`` is read, once it is a table (it names its kind)."""
     if not isinstance(table, dict):
-        raise SceneFileError(f"{source}: flow.{name}: expected a table [flow.{name}] with a "
-                             f"kind, got {show(table)}")
+        raise SceneFileError(f"{source}: {name}: expected a table [{name}] with a kind, "
+                             f"got {show(table)}")
+    return Where(source, f"[{name}]")
+
+
+def _flow_group(source: str, name: str, table) -> AbstractPrimitive:
+    at = _kinded_table(source, f"flow.{name}", table)
     kind = read_kind(at, table, FLOW_KINDS, "flow primitive")
     cls = FLOW_KINDS[kind]
     params = signature_of(cls)
@@ -178,10 +183,7 @@ def _flow_group(source: str, name: str, table) -> AbstractPrimitive:
 
 
 def _body(source: str, table_name: str, table) -> AbstractBody:
-    at = Where(source, f"[{table_name}]")
-    if not isinstance(table, dict):
-        raise SceneFileError(f"{source}: {table_name}: expected a table [{table_name}], "
-                             f"got {show(table)}")
+    at = _kinded_table(source, table_name, table)
     kind = read_kind(at, table, BODY_KINDS, "body group")
     if kind == "leaves":
         return _leaves(at, table)
