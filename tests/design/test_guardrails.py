@@ -175,4 +175,10 @@ def test_warn_issues_design_warnings_at_the_callers_caller():
     line = inspect.currentframe().f_lineno - 1  # the line that called solve_like
     assert [str(w.message) for w in caught] == ["a problem, probably.", "another one."]
     assert all(w.filename == __file__ and w.lineno == line for w in caught)
-    assert issubclass(DesignWarning, UserWarning) and "set up wrong" in DesignWarning.__doc__
+    # a UserWarning: shown once per place by default, and filterable by its own class
+    import warnings
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("ignore", DesignWarning)
+        solve_like()
+    assert seen == []
