@@ -1,46 +1,135 @@
-"""aerodiff: differentiable Animation Aerodynamics (Wejchert & Haumann, SIGGRAPH 1991)."""
+"""aerodiff: differentiable Animation Aerodynamics (Wejchert & Haumann, SIGGRAPH 1991).
 
-from . import export as export
-from . import io as io
-from . import plot as plot
-from . import scenes as scenes
+The names below are imported lazily, on first use (``ad.Flow`` imports :mod:`aerodiff.flow`
+and JAX): ``import aerodiff`` itself is quick, so the ``aerodiff`` command answers
+``--help`` and argument errors without loading JAX. ``dir(aerodiff)``, ``from aerodiff
+import Flow`` and ``aerodiff.Flow`` are as if everything had been imported.
+"""
+
+import importlib as _importlib
+from typing import TYPE_CHECKING as _TYPE_CHECKING
+
 from ._version import __version__ as __version__
-from .body import AbstractBody as AbstractBody
-from .body import Ground as Ground
-from .body import Leaves as Leaves
-from .body import Particles as Particles
-from .body import leaf_template as leaf_template
-from .design import AbstractTarget as AbstractTarget
-from .design import Avoid as Avoid
-from .design import Capture as Capture
-from .design import DesignResult as DesignResult
-from .design import FreeParameters as FreeParameters
-from .design import Keyframe as Keyframe
-from .design import Outcome as Outcome
-from .design import Path as Path
-from .design import free as free
-from .design import report as report
-from .design import solve as solve
-from .flow import AbstractPrimitive as AbstractPrimitive
-from .flow import Flow as Flow
-from .flow import LineDoublet as LineDoublet
-from .flow import LineSource as LineSource
-from .flow import LineVortex as LineVortex
-from .flow import PointDoublet as PointDoublet
-from .flow import PointSource as PointSource
-from .flow import SpiralVortex as SpiralVortex
-from .flow import Track as Track
-from .flow import Uniform as Uniform
-from .flow import Window as Window
-from .geometry import AbstractRegion as AbstractRegion
-from .geometry import Box as Box
-from .geometry import Cylinder as Cylinder
-from .geometry import Disk as Disk
-from .geometry import Point as Point
-from .geometry import Sphere as Sphere
-from .scene import Scene as Scene
-from .sim import RESULTS as RESULTS
-from .sim import BodyTrajectory as BodyTrajectory
-from .sim import SimulationError as SimulationError
-from .sim import Trajectory as Trajectory
-from .sim import simulate as simulate
+
+if _TYPE_CHECKING:  # the same names, for type checkers and editors
+    from . import body as body
+    from . import design as design
+    from . import export as export
+    from . import flow as flow
+    from . import geometry as geometry
+    from . import io as io
+    from . import plot as plot
+    from . import scene as scene
+    from . import scenes as scenes
+    from . import sim as sim
+    from . import tracks as tracks
+    from .body import AbstractBody as AbstractBody
+    from .body import Ground as Ground
+    from .body import Leaves as Leaves
+    from .body import Particles as Particles
+    from .body import leaf_template as leaf_template
+    from .design import AbstractTarget as AbstractTarget
+    from .design import Avoid as Avoid
+    from .design import Capture as Capture
+    from .design import DesignResult as DesignResult
+    from .design import FreeParameters as FreeParameters
+    from .design import Keyframe as Keyframe
+    from .design import Outcome as Outcome
+    from .design import Path as Path
+    from .design import free as free
+    from .design import report as report
+    from .design import solve as solve
+    from .flow import AbstractPrimitive as AbstractPrimitive
+    from .flow import Flow as Flow
+    from .flow import LineDoublet as LineDoublet
+    from .flow import LineSource as LineSource
+    from .flow import LineVortex as LineVortex
+    from .flow import PointDoublet as PointDoublet
+    from .flow import PointSource as PointSource
+    from .flow import SpiralVortex as SpiralVortex
+    from .flow import Track as Track
+    from .flow import Uniform as Uniform
+    from .flow import Window as Window
+    from .geometry import AbstractRegion as AbstractRegion
+    from .geometry import Box as Box
+    from .geometry import Cylinder as Cylinder
+    from .geometry import Disk as Disk
+    from .geometry import Point as Point
+    from .geometry import Sphere as Sphere
+    from .scene import Scene as Scene
+    from .sim import RESULTS as RESULTS
+    from .sim import BodyTrajectory as BodyTrajectory
+    from .sim import SimulationError as SimulationError
+    from .sim import Trajectory as Trajectory
+    from .sim import simulate as simulate
+
+# public name -> the module (under aerodiff) that defines it
+_EXPORTS: dict[str, str] = {
+    "AbstractBody": "body",
+    "Ground": "body",
+    "Leaves": "body",
+    "Particles": "body",
+    "leaf_template": "body",
+    "AbstractTarget": "design",
+    "Avoid": "design",
+    "Capture": "design",
+    "DesignResult": "design",
+    "FreeParameters": "design",
+    "Keyframe": "design",
+    "Outcome": "design",
+    "Path": "design",
+    "free": "design",
+    "report": "design",
+    "solve": "design",
+    "AbstractPrimitive": "flow",
+    "Flow": "flow",
+    "LineDoublet": "flow",
+    "LineSource": "flow",
+    "LineVortex": "flow",
+    "PointDoublet": "flow",
+    "PointSource": "flow",
+    "SpiralVortex": "flow",
+    "Track": "flow",
+    "Uniform": "flow",
+    "Window": "flow",
+    "AbstractRegion": "geometry",
+    "Box": "geometry",
+    "Cylinder": "geometry",
+    "Disk": "geometry",
+    "Point": "geometry",
+    "Sphere": "geometry",
+    "Scene": "scene",
+    "RESULTS": "sim",
+    "BodyTrajectory": "sim",
+    "SimulationError": "sim",
+    "Trajectory": "sim",
+    "simulate": "sim",
+}
+# the public names: those above, the subpackages a user reaches as ad.io, ad.plot, ... and the
+# modules the names above live in (ad.flow, ad.sim, ...), attributes as if imported eagerly
+__all__ = [
+    "RESULTS", "AbstractBody", "AbstractPrimitive", "AbstractRegion", "AbstractTarget", "Avoid",
+    "BodyTrajectory", "Box", "Capture", "Cylinder", "DesignResult", "Disk", "Flow",
+    "FreeParameters", "Ground", "Keyframe", "Leaves", "LineDoublet", "LineSource", "LineVortex",
+    "Outcome", "Particles", "Path", "Point", "PointDoublet", "PointSource", "Scene",
+    "SimulationError", "Sphere", "SpiralVortex", "Track", "Trajectory", "Uniform", "Window",
+    "body", "design", "export", "flow", "free", "geometry", "io", "leaf_template", "plot",
+    "report", "scene", "scenes", "sim", "simulate", "solve", "tracks",
+]
+_SUBMODULES = frozenset(__all__) - frozenset(_EXPORTS)
+
+
+def __getattr__(name: str) -> object:
+    """Import a public name (or subpackage) of aerodiff on first use."""
+    if name in _EXPORTS:
+        value = getattr(_importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    elif name in _SUBMODULES:
+        value = _importlib.import_module(f"{__name__}.{name}")
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value  # once: later look-ups do not come here
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

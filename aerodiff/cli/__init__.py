@@ -16,15 +16,39 @@ steps: the best design is written all the same), 2 for bad arguments or a bad sc
 The package: ``_parser`` (the arguments, the default scene, the exit status), ``_main``
 (parse and run), ``_demo`` and ``_solve`` (the two commands), ``_pictures`` and
 ``_report`` (what they write).
+
+``main`` and the parser are imported at once; the commands (``demo``, ``demo_solve``,
+``solve``) and what they write are imported on first use, because they import JAX.
 """
 
-from ._demo import demo as demo
-from ._demo import demo_solve as demo_solve
+import importlib as _importlib
+from typing import TYPE_CHECKING as _TYPE_CHECKING
+
 from ._main import main as main
 from ._parser import DEFAULT_DEMO as DEFAULT_DEMO
 from ._parser import EXIT_NOT_SOLVED as EXIT_NOT_SOLVED
 from ._parser import parsers as parsers
-from ._pictures import ANIMATION_FPS as ANIMATION_FPS
-from ._report import LIFT_HEIGHT as LIFT_HEIGHT
-from ._report import describe_scene as describe_scene
-from ._solve import solve as solve
+
+if _TYPE_CHECKING:  # the same names, for type checkers and editors
+    from ._demo import demo as demo
+    from ._demo import demo_solve as demo_solve
+    from ._pictures import ANIMATION_FPS as ANIMATION_FPS
+    from ._report import LIFT_HEIGHT as LIFT_HEIGHT
+    from ._report import describe_scene as describe_scene
+    from ._solve import solve as solve
+
+# the names imported on first use -> their module
+_LAZY = {"demo": "_demo", "demo_solve": "_demo", "ANIMATION_FPS": "_pictures",
+         "LIFT_HEIGHT": "_report", "describe_scene": "_report", "solve": "_solve"}
+
+
+def __getattr__(name: str) -> object:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(_importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})

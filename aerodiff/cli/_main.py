@@ -1,13 +1,15 @@
-"""``aerodiff COMMAND ...``: the command line, parsed and run."""
+"""``aerodiff COMMAND ...``: the command line, parsed and run.
+
+Parsing needs only :mod:`._parser`; the command's modules (and with them JAX and the rest
+of aerodiff) are imported once a command runs, so ``--help`` and argument errors are quick.
+"""
 
 from __future__ import annotations
 
 import inspect
 
-from .. import scenes
-from ._demo import demo, demo_solve
-from ._parser import DEFAULT_DEMO, parsers
-from ._solve import solve
+from .._output import say
+from ._parser import DEFAULT_DEMO, check_demo, parsers
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -15,22 +17,20 @@ def main(argv: list[str] | None = None) -> int:
     parser, demo_parser = parsers()
     try:
         args = parser.parse_args(argv)
-        if args.command == "demo" and not args.list and args.name not in scenes.names():
-            demo_parser.error(
-                f"unknown scene {args.name!r}; the built-in scenes are: "
-                f"{', '.join(scenes.names())} (see aerodiff demo --list)"
-            )
-        if args.command == "demo" and args.body and not takes_body(args.name):
-            with_body = ", ".join(n for n in scenes.names() if takes_body(n))
-            demo_parser.error(f"--body: the scene {args.name!r} has one kind of body; "
-                              f"--body is for {with_body}")
+        if args.command == "demo":
+            check_demo(args, demo_parser)
     except SystemExit as e:  # argparse's errors and --help: give the status back to the caller
         return e.code if isinstance(e.code, int) else int(e.code is not None)
     if args.command == "solve":
+        from ._solve import solve
+
         return solve(args.scene, out=args.out, max_steps=args.max_steps, quiet=args.quiet,
                      export=args.export, fps=args.fps, ensemble=args.ensemble)
     if args.list:
         return list_scenes()
+    from .. import scenes
+    from ._demo import demo, demo_solve
+
     if args.name in scenes.problem_names() and not args.forward:
         return demo_solve(args.name, out=args.out, small=args.small, seed=args.seed,
                           animation=not args.no_animation, body=args.body)
@@ -40,14 +40,18 @@ def main(argv: list[str] | None = None) -> int:
 
 def takes_body(name: str) -> bool:
     """Whether the built-in scene ``name`` has a ``body=`` argument (leaves or particles)."""
+    from .. import scenes
+
     return "body" in inspect.signature(scenes.factory(name)).parameters
 
 
 def list_scenes() -> int:
     """Print the built-in scenes, one a line with what it shows; returns 0."""
+    from .. import scenes
+
     width = max(len(n) for n in scenes.names())
-    print("built-in scenes (aerodiff demo NAME):")
+    say("built-in scenes (aerodiff demo NAME):")
     for name in scenes.names():
         default = " (default)" if name == DEFAULT_DEMO else ""
-        print(f"  {name:<{width}}  {scenes.describe(name)}{default}")
+        say(f"  {name:<{width}}  {scenes.describe(name)}{default}")
     return 0

@@ -1,18 +1,26 @@
 """The command's arguments: the parsers of ``aerodiff demo`` and ``aerodiff solve``, the
-default scene and the exit status of a design that is not solved."""
+default scene and the exit status of a design that is not solved.
+
+Parsing imports nothing heavy (no JAX, no scenes): ``aerodiff --help`` and a mistyped
+argument answer at once, and the commands import the library only when they run.
+"""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from .. import scenes
 from .._version import __version__
 
 # The scene `aerodiff demo` runs without a NAME: the paper's garbage bin, solved (inverse
 # design). Scenes that are design problems are solved by `demo`; `--forward` only simulates.
 DEFAULT_DEMO = "cyclone_bin"
 EXIT_NOT_SOLVED = 3  # the files are written, but the design does not meet its goals
+# The built-in scenes (aerodiff.scenes.names(), in that order) and those with a body= argument
+# (--body), written out so that parsing does not import the scenes and JAX; a test checks
+# them against the registry.
+SCENE_NAMES = ("leaves", "cyclone_bin", "slide", "path")
+WITH_BODY = ("cyclone_bin", "slide", "path")
 
 
 def parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
@@ -38,7 +46,7 @@ def _add_demo(commands) -> argparse.ArgumentParser:
     )
     demo_parser.add_argument(
         "name", nargs="?", default=DEFAULT_DEMO, metavar="NAME",
-        help=f"built-in scene: {', '.join(scenes.names())} (default {DEFAULT_DEMO})",
+        help=f"built-in scene: {', '.join(SCENE_NAMES)} (default {DEFAULT_DEMO})",
     )
     demo_parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                              help="output folder (default ./aerodiff-out/NAME)")
@@ -83,3 +91,16 @@ def _add_solve(commands) -> None:
                               "tools into DIR: NPZ, CSV and glTF (.glb, needs aerodiff[export])")
     solve_parser.add_argument("--fps", type=float, default=24.0, metavar="FPS",
                               help="frame rate of --export (default 24)")
+
+
+def check_demo(args: argparse.Namespace, demo_parser: argparse.ArgumentParser) -> None:
+    """The checks of ``aerodiff demo``'s arguments that argparse cannot make: a known scene,
+    ``--body`` only for a scene that has both kinds (exits with argparse's status 2)."""
+    if args.list:
+        return
+    if args.name not in SCENE_NAMES:
+        demo_parser.error(f"unknown scene {args.name!r}; the built-in scenes are: "
+                          f"{', '.join(SCENE_NAMES)} (see aerodiff demo --list)")
+    if args.body and args.name not in WITH_BODY:
+        demo_parser.error(f"--body: the scene {args.name!r} has one kind of body; "
+                          f"--body is for {', '.join(WITH_BODY)}")

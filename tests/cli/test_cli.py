@@ -161,6 +161,41 @@ def test_help_and_default_scene():
     assert parser.parse_args(["demo"]).name == cli.DEFAULT_DEMO == "cyclone_bin"
 
 
+# --- responsiveness: parsing imports no JAX ---------------------------------------------------
+
+@pytest.mark.parametrize("argv", [["--help"], ["solve", "--help"], ["demo", "nope"],
+                                  ["demo", "leaves", "--body", "particles"], ["solve"]])
+def test_parsing_imports_no_jax(argv):
+    """--help and argument errors answer without importing JAX (a fresh process)."""
+    import subprocess
+
+    code = ("import sys\nfrom aerodiff.cli import main\nstatus = main(sys.argv[1:])\n"
+            "print('jax' in sys.modules, status)")
+    out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[2], check=True).stdout
+    assert out.splitlines()[-1] == f"False {0 if '--help' in argv else 2}"
+
+
+def test_the_parsers_scene_table_is_the_registry():
+    """The parser's written-out scene names (so that it need not import the scenes)."""
+    from aerodiff.cli import _main, _parser
+
+    assert list(_parser.SCENE_NAMES) == scenes.names()
+    assert [n for n in scenes.names() if _main.takes_body(n)] == list(_parser.WITH_BODY)
+
+
+def test_lazy_names_are_the_type_checkers_names():
+    """aerodiff's and aerodiff.cli's lazy tables name what their TYPE_CHECKING imports do."""
+    import ast
+
+    for module, table in ((ad, ad.__all__), (cli, cli._LAZY)):
+        tree = ast.parse(Path(module.__file__).read_text())
+        guarded = next(n for n in tree.body if isinstance(n, ast.If))
+        names = {a.asname for n in guarded.body if isinstance(n, ast.ImportFrom)
+                 for a in n.names}
+        assert names == set(table), module.__name__
+
+
 def test_python_dash_m_aerodiff(monkeypatch, capsys):
     monkeypatch.setattr(sys, "argv", ["aerodiff", "demo", "--list"])
     with pytest.raises(SystemExit) as exit_info:
