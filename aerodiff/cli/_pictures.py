@@ -13,6 +13,7 @@ from .. import plot
 from .._output import say
 from .._problem import Problem, Settings
 from ..design import AbstractTarget, DesignResult
+from ..plot.solves import outcome_words
 from ..scene import Scene
 from ..sim import Trajectory
 from ._report import goal_indices
@@ -25,57 +26,82 @@ ANIMATION_FPS = 12.0
 """Frame rate of the demo's ``animation.gif`` (low: a GIF of a few seconds stays small)."""
 
 
+ANIMATION_SIZE = (12.0, 5.0)
+"""Inches of the demo's ``animation.gif``, at :data:`ANIMATION_DPI`: 960 x 400 pixels."""
+ANIMATION_DPI = 80
+
+
 def write_animation(path: Path, traj: Trajectory, scene: Scene,
                     targets: Sequence[AbstractTarget], small: bool) -> None:
-    """The first body group of ``traj`` seen from the side (x-z), with the targets' regions:
-    leaves as shaded triangles, particles as dots, each with its path so far."""
+    """The first body group of ``traj`` seen from the side (x-z), cropped to the action:
+    leaves as shaded triangles (at least 4 px across), particles as dots, each with its path
+    so far; the targets (a bin's mouth and sketch, light keep-out zones), the primitives'
+    glyphs, and, with a target, the bodies that meet it in blue and the others in orange,
+    with a legend."""
     group = next(iter(scene.bodies))
     duration = float(np.asarray(traj.times)[-1] - np.asarray(traj.times)[0])
     frames = max(2, round(duration * (4.0 if small else ANIMATION_FPS)) + 1)
     say(f"writing {path} ({frames} frames) ...")
-    plot.animate(traj, group, path, fps=ANIMATION_FPS, frames=frames, size=(7.0, 3.0), dpi=72,
-                 projection="xz", targets=list(targets) or None, ground=scene.ground,
-                 progress=True)
-
+    plot.animate(traj, group, path, fps=ANIMATION_FPS, frames=frames, size=ANIMATION_SIZE,
+                 dpi=ANIMATION_DPI, projection="xz", targets=list(targets) or None,
+                 ground=scene.ground, flow=scene.flow, min_leaf_px=8.0, progress=True)
 
 
 def write_before_after(path: Path, problem: Problem, result: DesignResult, name: str) -> None:
-    """Side and top views of every body group's paths, before (left) and after (right),
-    with the goal targets' places marked (every target's without goals), on one scale."""
+    """Side and top views of every body group's paths, before (left) and after (right), on
+    one scale: the targets drawn as what they are (a bin's mouth, keep-out zones, keyframe
+    regions at their times), the primitives as glyphs, and the bodies that meet the goal
+    (every target without goals) in blue, the others in orange, counted in each legend."""
     from matplotlib.figure import Figure  # no pyplot: works without a display or backend
 
     scene = problem.scene
     trajs = (result.initial_trajectory, result.trajectory)
+    flows = (scene.flow, result.scene.flow)
     shown = goal_indices(problem)
-    marks = target_points([problem.targets[i] for i in shown])
+    # the goals first: the first target of a group that is met or not colours its paths
+    targets = [problem.targets[i] for i in shown] + [
+        t for i, t in enumerate(problem.targets) if i not in shown]
+    marks = target_points(targets)
     c = np.concatenate([_centroids(trajs, scene), marks])
     lo, hi = (c.min(0) - 0.2, c.max(0) + 0.2) if c.size else (-np.ones(3), np.ones(3))
-    span = hi - lo
     width = 12.0
-    heights = np.clip(0.46 * width * span[[2, 1]] / span[0], 1.4, 5.0)
+    heights, to_scale = panel_heights(hi - lo, 0.46 * width)
     fig = Figure(figsize=(width, float(heights.sum()) + 1.8), layout="constrained")
     axes = fig.subplots(2, 2, height_ratios=tuple(heights))
     reports = (result.initial_report, result.report)
     what = "targets met" if problem.goals is None else "goal met"
-    for col, (traj, when) in enumerate(zip(trajs, ("before", "after"), strict=True)):
+    for col, (traj, when, flow) in enumerate(zip(trajs, ("before", "after"), flows,
+                                                 strict=True)):
         met = ", ".join(f"{reports[col][i]['met']}/{reports[col][i]['total']}" for i in shown)
-        for i, k in enumerate(scene.bodies):
+        for k in scene.bodies:
             plot.trajectories(traj, k, ax=axes[0, col], projection="xz", ground=scene.ground,
                               title=f"{when}: side view (x-z), {what} {met}",
-                              legend=i == 0 and col == 0)
+                              targets=targets, flow=flow)
             plot.trajectories(traj, k, ax=axes[1, col], projection="xy", ground=None,
-                              title=f"{when}: top view (x-y)", legend=False)
+                              title="top view (x-y)" + ("" if to_scale[1] else
+                                                        " (y stretched: not to scale)"),
+                              targets=targets, flow=flow, legend=False)
         for row, (a, b) in enumerate(((0, 2), (0, 1))):
-            ax = axes[row, col]
-            if marks.size:
-                ax.scatter(marks[:, a], marks[:, b], marker="*", s=90, color="tab:red",
-                           zorder=4, label="target")
-            ax.set_aspect("equal", adjustable="box")  # one scale, the same limits both sides
-            ax.set_xlim(lo[a], hi[a])
-            ax.set_ylim(lo[b], hi[b])
+            _limits(axes[row, col], lo[[a, b]], hi[[a, b]], bool(to_scale[row]))
     fig.suptitle(f"aerodiff solve {name}: before and after {result.stats['iterations']} "
-                 f"solver steps ({result.result.name})")
+                 f"solver steps: {outcome_words(result.result)}")
     _save(fig, path)
+
+
+def panel_heights(span: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Heights (inches) of a side (x-z) and a top (x-y) panel ``width`` inches wide that show
+    ``span`` (3,) m at one scale, and whether each is to scale: a view far wider than tall
+    (a 100 m x-range over 1 m) gets a readable height instead of a strip, stretched."""
+    natural = width * span[[2, 1]] / max(float(span[0]), 1e-9)
+    heights = np.clip(natural, 1.6, 5.0)
+    return heights, np.isclose(heights, natural, rtol=0.25)
+
+
+def _limits(ax, lo: np.ndarray, hi: np.ndarray, to_scale: bool) -> None:
+    """The panel's limits; one scale on both axes when ``to_scale``."""
+    ax.set_aspect("equal" if to_scale else "auto", adjustable="box")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
 
 
 def _centroids(trajs: Sequence[Trajectory], scene: Scene) -> np.ndarray:
@@ -109,23 +135,29 @@ def target_points(targets: Sequence[AbstractTarget]) -> np.ndarray:
 
 def write_picture(path: Path, traj: Trajectory, scene: Scene, name: str,
                   settings: Settings) -> None:
-    """Side and top views of every body group's paths, panels sized to the data."""
+    """Side and top views of every body group's paths, panels sized to the data, the
+    primitives drawn as glyphs."""
     from matplotlib.figure import Figure
 
     c = _centroids([traj], scene)
-    span = np.ptp(c, axis=0) + 0.4 if c.size else np.ones(3)  # m, with a margin
+    lo, hi = (c.min(0) - 0.2, c.max(0) + 0.2) if c.size else (-np.ones(3), np.ones(3))
     width = 10.0
-    heights = width * 0.92 * span[[2, 1]] / span[0]  # inches that keep x and z/y at one scale
-    heights = np.clip(heights, 1.4, 6.0)
+    heights, to_scale = panel_heights(hi - lo, 0.92 * width)
+    heights = np.clip(heights, 1.6, 6.0)
     fig = Figure(figsize=(width, float(heights.sum()) + 1.6), layout="constrained")
     side, top = fig.subplots(2, 1, height_ratios=tuple(heights))
     for i, k in enumerate(scene.bodies):
         plot.trajectories(traj, k, ax=side, projection="xz", ground=scene.ground,
-                          title="side view (x-z)", legend=i == 0)
+                          title="side view (x-z)", legend=i == 0, flow=scene.flow)
         plot.trajectories(traj, k, ax=top, projection="xy", ground=None,
-                          title="top view (x-y)", legend=False)
+                          title="top view (x-y)" + ("" if to_scale[1] else
+                                                    " (y stretched: not to scale)"),
+                          legend=False, flow=scene.flow)
+    _limits(side, lo[[0, 2]], hi[[0, 2]], bool(to_scale[0]))
+    _limits(top, lo[[0, 1]], hi[[0, 1]], bool(to_scale[1]))
     counts = ", ".join(f"{b.count} {k}" for k, b in scene.bodies.items())
-    fig.suptitle(f"aerodiff demo '{name}': paths of {counts} over {settings.t1:g} s")
+    fig.suptitle(f"aerodiff demo '{name}': paths of {counts} over {settings.t1:g} s "
+                 "(colours tell the bodies apart)")
     _save(fig, path)
 
 

@@ -169,8 +169,12 @@ def _uniform_glyph(ax, name, velocity, frame: PlaneFrame, extent: Extent, r, slo
     gid = f"glyph:uniform:{name}:0"
     vin = frame.coordinates(velocity)
     speed = float(np.hypot(*vin))
+    full = float(np.linalg.norm(velocity))
     anchor = np.array([u0 + 3.0 * r, w1 - (2.5 + 3.2 * slot) * r])
-    if speed > 1e-9 * max(1.0, float(np.linalg.norm(velocity))):
+    # a wind (nearly) across the view is a dot or a cross with its whole speed, not a
+    # tiny in-plane arrow with a speed of 1e-7 m/s
+    across = speed <= 1e-3 * full or full == 0.0
+    if not across:
         d = vin / speed
         _arrow(ax, anchor - 1.6 * r * d, anchor + 1.6 * r * d, "k", gid, 12)
     else:
@@ -181,6 +185,13 @@ def _uniform_glyph(ax, name, velocity, frame: PlaneFrame, extent: Extent, r, slo
                gid)
         ax.plot(*anchor, "." if velocity @ frame.normal > 0 else "x", color="k", ms=6, gid=gid,
                 zorder=7)
-    ax.text(anchor[0] + 2.0 * r, anchor[1], f"{name}: {speed:.3g} m/s", fontsize=7,
+    if not across:
+        text = f"{name}: {speed:.3g} m/s"
+    elif full > 0:
+        side = "out of the view" if velocity @ frame.normal > 0 else "into the view"
+        text = f"{name}: {full:.3g} m/s {side}"
+    else:
+        text = f"{name}: 0 m/s"
+    ax.text(anchor[0] + 2.0 * r, anchor[1], text, fontsize=7,
             va="center", gid=gid, zorder=7,
             bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.7))

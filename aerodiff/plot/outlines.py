@@ -27,45 +27,106 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
             :class:`~aerodiff.Point`, :class:`~aerodiff.Disk`, :class:`~aerodiff.Cylinder`),
             a target (:class:`~aerodiff.Keyframe`, :class:`~aerodiff.Capture`,
             :class:`~aerodiff.Avoid`: its region; :class:`~aerodiff.Path`: a polyline or the
-            spline through its key points, marked with their times), or a sequence of these.
+            spline through its key points, marked with their times, each in a circle of the
+            path's tolerance), or a sequence of these.
         ax: the Axes (3D for ``projection="3d"``); default a new figure.
         projection: as for :func:`trajectories`.
         color: one colour for all; default by kind (keyframes green, captures purple,
-            avoided regions red and hatched, paths blue).
-        alpha: fill opacity of the regions.
-        labels: write each target's label (or the region's kind) beside it.
+            avoided regions a light red, paths blue).
+        alpha: fill opacity of the regions (an avoided region's is a third of it).
+        labels: write each target's name (or its kind, and a Keyframe's time) beside it.
 
-    Disks are drawn as their projected outline (an ellipse, or a line seen edge on) with a
-    short arrow along the normal (the front side, for :class:`~aerodiff.Capture`); boxes as
-    rectangles, spheres as circles, cylinders as their projected outline. In 3D: wireframes.
+    What each is drawn as: a :class:`~aerodiff.Capture` through a :class:`~aerodiff.Disk`
+    as a bin: its mouth's rim in bold, an arrow along the normal (the side bodies enter
+    from) and a dashed sketch of the bin behind the mouth (down to z = 0 for a mouth facing
+    up, else one diameter deep). An :class:`~aerodiff.Avoid` region lightly, with a dotted
+    edge and no name: a "keep out" zone, not the object itself. Other disks as their
+    projected outline (an ellipse, or a line seen edge on) with the normal's arrow; boxes
+    as rectangles, spheres and points (their tolerance) as circles, cylinders as their
+    projected outline. In 3D: wireframes.
+
+    Each item's first artist carries a legend label (the target's name and what it is, e.g.
+    ``"mouth (bin)"``; ``"keep out"`` once for all the Avoid regions), so ``ax.legend()``
+    lists them.
 
     Returns:
-        The Axes. Item ``i``'s artists carry the gid ``"region:<i>:<kind>"``.
+        The Axes. Item ``i``'s artists carry the gid ``"region:<i>:<kind>"``; a Capture's
+        bin sketch ``"region:<i>:Capture:bin"``, a Path's tolerance circles
+        ``"region:<i>:Path:tolerance"``.
     """
     check_projection("regions", projection)
     three_d = projection == "3d"
     ax = axes_for("regions", ax, three_d)
     if isinstance(items, AbstractRegion | AbstractTarget):
         items = [items]
+    avoid_labelled = False
     for i, item in enumerate(items):
         if isinstance(item, Path):
             _draw_path(ax, item, projection, f"region:{i}:Path",
                        color or _TARGET_COLOURS["Path"], labels)
             continue
         if isinstance(item, Keyframe | Capture | Avoid):
-            region, kind, text = item.region, type(item).__name__, item.label
+            region, kind = item.region, type(item).__name__
+            text = _target_text(item)
         elif isinstance(item, AbstractRegion):
             region, kind, text = item, type(item).__name__, type(item).__name__
         else:
             raise TypeError(f"regions: items[{i}] must be a region or a target, "
                             f"got {type(item).__name__}")
         c = color or _TARGET_COLOURS.get(kind, "tab:green")
-        _draw_region(ax, region, projection, f"region:{i}:{kind}", c, alpha,
-                     hatch="//" if kind == "Avoid" else None)
+        gid = f"region:{i}:{kind}"
+        if isinstance(item, Avoid):
+            legend = "_nolegend_" if avoid_labelled else "keep out"
+            avoid_labelled = True
+            _draw_region(ax, region, projection, gid, c, alpha / 3, legend=legend,
+                         edge=dict(ls=":", lw=0.9))
+            continue  # no name in place: the legend says what the light zones are
+        bin_mouth = isinstance(item, Capture) and isinstance(region, Disk)
+        legend = f"{text} (bin)" if bin_mouth else text
+        _draw_region(ax, region, projection, gid, c, alpha, legend=legend,
+                     edge=dict(lw=2.2) if bin_mouth else None)
+        if bin_mouth and isinstance(region, Disk):
+            _draw_bin(ax, region, projection, f"{gid}:bin", c)
         if labels:
-            _label(ax, _region_anchor(region), projection, text, color=c,
-                   gid=f"region:{i}:{kind}")
+            _label(ax, _region_anchor(region), projection, text, color=c, gid=gid)
     return ax
+
+
+def _target_text(item) -> str:
+    """A target's name in the picture; a Keyframe's with its time."""
+    name = item.name or f"{type(item).__name__}({item.bodies})"
+    return f"{name} at t = {item.time:g} s" if isinstance(item, Keyframe) else name
+
+
+def _bin_depth(region: Disk) -> float:
+    """How deep the bin behind a mouth is sketched: down to z = 0 for a mouth facing up
+    (its normal within 60 degrees of +z), else one diameter."""
+    n, c = np.asarray(region.normal, float), np.asarray(region.centre, float)
+    if n[2] > 0.5 and c[2] > 0:
+        return float(c[2] / n[2])
+    return 2.0 * float(region.radius)
+
+
+def _draw_bin(ax, region: Disk, projection, gid, color):
+    """A dashed sketch of the bin behind the mouth ``region``: the cylinder from the mouth
+    back along -normal."""
+    n = np.asarray(region.normal, float)
+    n = n / np.linalg.norm(n)
+    depth = _bin_depth(region)
+    bottom = np.asarray(region.centre, float) - depth * n
+    outlines = _region_outlines(Cylinder(centre=bottom, axis=depth * n,
+                                         radius=float(region.radius)))
+    style: dict[str, Any] = dict(color=color, lw=1.0, ls="--", alpha=0.8)
+    if projection == "3d":
+        for line in outlines:
+            ax.plot(line[:, 0], line[:, 1], line[:, 2], gid=gid, **style)
+        return
+    from matplotlib.patches import Polygon
+
+    i, j = PROJECTIONS[projection]
+    hull = _hull(np.concatenate(outlines)[:, [i, j]])
+    ax.add_patch(Polygon(hull, closed=True, fill=False, edgecolor=color, lw=1.0, ls="--",
+                         alpha=0.8, gid=gid, zorder=2))
 
 
 def _label(ax, point: np.ndarray, projection: str, text: str, **style) -> None:
@@ -146,18 +207,21 @@ def _region_outlines(region) -> list[np.ndarray]:
     raise TypeError(f"regions: cannot draw a {type(region).__name__}")
 
 
-def _draw_region(ax, region, projection, gid, color, alpha, hatch=None):
+def _draw_region(ax, region, projection, gid, color, alpha, legend="_nolegend_", edge=None):
+    edge = dict(lw=1.3) | (edge or {})
     if projection == "3d":
-        for line in _region_outlines(region):
-            ax.plot(line[:, 0], line[:, 1], line[:, 2], color=color, lw=1.0, gid=gid)
+        for k, line in enumerate(_region_outlines(region)):
+            ax.plot(line[:, 0], line[:, 1], line[:, 2], color=color, lw=edge["lw"] * 0.8,
+                    ls=edge.get("ls", "-"), gid=gid,
+                    label=legend if k == 0 else "_nolegend_")
         return
     from matplotlib.colors import to_rgba
     from matplotlib.patches import Circle, Polygon, Rectangle
 
     i, j = PROJECTIONS[projection]
     # a translucent fill inside an opaque edge (an edge-on disk is its edge alone)
-    style: dict[str, Any] = dict(facecolor=to_rgba(color, alpha), edgecolor=color, lw=1.3,
-                                 hatch=hatch, gid=gid, zorder=2)
+    style: dict[str, Any] = dict(facecolor=to_rgba(color, alpha), edgecolor=color, gid=gid,
+                                 zorder=2, label=legend) | edge
     if isinstance(region, Sphere | Point):
         c = np.asarray(region.centre, float)
         patch = Circle((float(c[i]), float(c[j])), _region_radius(region), **style)
@@ -170,15 +234,15 @@ def _draw_region(ax, region, projection, gid, color, alpha, hatch=None):
         patch = Polygon(_hull(outline), closed=True, **style)
     ax.add_patch(patch)
     if isinstance(region, Disk):
-        _disk_rim_and_normal(ax, region, (i, j), gid, color)
+        _disk_rim_and_normal(ax, region, (i, j), gid, color, edge["lw"] + 0.1)
 
 
-def _disk_rim_and_normal(ax, region: Disk, idx, gid, color):
+def _disk_rim_and_normal(ax, region: Disk, idx, gid, color, lw=1.4):
     from matplotlib.patches import FancyArrowPatch
 
     i, j = idx
     rim = np.asarray(_region_outlines(region)[0])[:, [i, j]]
-    ax.plot(rim[:, 0], rim[:, 1], color=color, lw=1.4, gid=gid, zorder=3)
+    ax.plot(rim[:, 0], rim[:, 1], color=color, lw=lw, gid=gid, zorder=3)
     c, n = np.asarray(region.centre, float), np.asarray(region.normal, float)
     tip = c + 0.8 * float(region.radius) * n
     ax.add_patch(FancyArrowPatch((float(c[i]), float(c[j])), (float(tip[i]), float(tip[j])),
@@ -192,8 +256,20 @@ def _draw_path(ax, path: Path, projection, gid, color, labels):
     dense_t = np.linspace(times[0], times[-1], 30 * len(times))
     curve = np.asarray(path.at(dense_t))
     idx = list(PROJECTIONS[projection])
-    ax.plot(*(curve[:, k] for k in idx), color=color, lw=1.3, ls="--", gid=gid, zorder=3)
+    name = path.name or f"Path({path.bodies})"
+    ax.plot(*(curve[:, k] for k in idx), color=color, lw=1.3, ls="--", gid=gid, zorder=3,
+            label=f"{name} (path, within {path.tolerance:g} m)")
     ax.plot(*(points[:, k] for k in idx), "o", color=color, ms=5, gid=gid, zorder=4)
+    for p in points:  # the tolerance: a body must pass each key point within it
+        for line in _region_outlines(Sphere(p, path.tolerance)) if projection == "3d" else []:
+            ax.plot(line[:, 0], line[:, 1], line[:, 2], color=color, lw=0.6, alpha=0.6,
+                    gid=f"{gid}:tolerance")
+        if projection != "3d":
+            from matplotlib.patches import Circle
+
+            ax.add_patch(Circle((float(p[idx[0]]), float(p[idx[1]])), path.tolerance,
+                                facecolor=(0, 0, 0, 0), edgecolor=color, lw=0.8, alpha=0.7,
+                                gid=f"{gid}:tolerance", zorder=3))
     if labels:
         for p, tk in zip(points, times, strict=True):
             ax.text(*(p[k] for k in idx), f" {tk:.3g} s", fontsize=7, color=color, gid=gid,

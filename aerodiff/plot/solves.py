@@ -8,6 +8,27 @@ from ..body.contact import Ground
 from ._axes import axes_for, check_projection
 from .body_paths import trajectories
 
+OUTCOME_WORDS = {
+    "targets_met": "every goal met by every body",
+    "goals_met": "goals met",
+    "converged": "converged short of the goals",
+    "max_steps": "stopped at the step limit short of the goals",
+    "stalled": "stalled short of the goals",
+    "no_improvement": "no better design found",
+    "diverged": "diverged (non-finite)",
+    "interrupted": "interrupted",
+    "callback_failed": "stopped: the callback failed",
+    "failed": "the solver failed",
+}
+"""How a solve ended (an :class:`~aerodiff.design.Outcome`'s name), in a few words for
+titles."""
+
+
+def outcome_words(outcome) -> str:
+    """A solve's outcome in a few words, e.g. ``"goals met"`` (``Outcome.goals_met``)."""
+    name = getattr(outcome, "name", str(outcome))
+    return OUTCOME_WORDS.get(name, name.replace("_", " "))
+
 
 def history(result, ax=None, *, title: str | None = None):
     """A solve's progress: the loss per iteration (log scale, left) and the fraction of bodies
@@ -33,7 +54,8 @@ def history(result, ax=None, *, title: str | None = None):
         ax.legend(handles=handles, loc="upper right", fontsize="small", framealpha=0.8)
     if title is None:
         outcome = getattr(result, "result", None)
-        title = f"solve: {len(rows)} iterations" + (f", {outcome.name}" if outcome else "")
+        title = (f"solve: {len(rows)} iterations"
+                 + (f", {outcome_words(outcome)}" if outcome else ""))
     ax.set_title(title)
     return ax
 
@@ -83,7 +105,7 @@ def _met_text(rows, group) -> str:
 
 
 def before_after(result, group: str, *, projection: str = "xz", targets=None, ax=None,
-                 ground: float | Ground | None = 0.0, **kwargs):
+                 ground: float | Ground | None = 0.0, flows=None, **kwargs):
     """The initial and the solved design's trajectories side by side, on the same scale, with
     the targets (or any regions) drawn.
 
@@ -91,9 +113,13 @@ def before_after(result, group: str, *, projection: str = "xz", targets=None, ax
         result: a :class:`~aerodiff.DesignResult`.
         group: the body group to draw.
         projection: as for :func:`trajectories`.
-        targets: the solve's targets and/or regions to draw (see :func:`regions`).
+        targets: the solve's targets and/or regions to draw (see :func:`regions`); the
+            bodies that meet the group's first Capture (else Keyframe or Path) are drawn
+            blue, the others orange, counted in the legend (see :func:`trajectories`).
         ax: two Axes (before, after); default a new figure.
         ground: as for :func:`trajectories`.
+        flows: None, or the (before, after) :class:`~aerodiff.Flow` whose primitives to draw
+            as glyphs on each side, e.g. ``(scene.flow, result.scene.flow)``.
         kwargs: further options of :func:`trajectories`.
 
     Returns:
@@ -104,10 +130,14 @@ def before_after(result, group: str, *, projection: str = "xz", targets=None, ax
     fig, axes = _two_axes(ax, three_d)
     pairs = ((result.initial_trajectory, "before", getattr(result, "initial_report", None)),
              (result.trajectory, "after", getattr(result, "report", None)))
-    for a, (traj, when, rows) in zip(axes, pairs, strict=True):
+    flows = (None, None) if flows is None else tuple(flows)
+    if len(flows) != 2:
+        raise ValueError(f"before_after: flows must be two Flows (before, after), got "
+                         f"{len(flows)}")
+    for a, (traj, when, rows), flow in zip(axes, pairs, flows, strict=True):
         trajectories(traj, group, ax=a, projection=projection, ground=ground, targets=targets,
-                     title=f"{when}: targets met {_met_text(rows, group)}",
-                     legend=when == "before", **kwargs)
+                     title=f"{when}: targets met {_met_text(rows, group)}", flow=flow,
+                     **kwargs)
     # one scale for both: the union of their limits
     for axis in ["x", "y"] + (["z"] if three_d else []):
         lims = np.array([getattr(a, f"get_{axis}lim")() for a in axes])

@@ -41,7 +41,7 @@ def test_history_shows_loss_on_a_log_scale_and_targets_met(design):
     (met1,) = by_gid(twin, "met:1")
     np.testing.assert_allclose(met0.get_ydata(), [0, 0.5, 1, 1])
     np.testing.assert_allclose(met1.get_ydata(), [0, 0, 0, 0])
-    assert "max_steps" in ax.get_title()
+    assert ax.get_title() == "solve: 4 iterations, stopped at the step limit short of the goals"
     assert_not_blank(fig)
 
 
