@@ -22,6 +22,10 @@ from ._report import exit_status, json_text, jsonable, scene_line, solve_report
 from ._safe import EXIT_INTERRUPTED, warner, write_optional, write_whole
 
 Say = Callable[[str], None]
+# what a solve does before its first line (measured on the built-in bin at full size, 2 cores:
+# about 7 s simulating the initial design, compiling included, and 3.5 s tracing the step)
+BEFORE_SOLVE = ("simulating the initial design (compiling the simulator), then tracing the "
+                "solver's step ...")
 _WARN = warner("solve")
 
 
@@ -54,6 +58,7 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     if not (math.isfinite(fps) and fps > 0):
         return _fail(f"--fps must be a positive number of frames per second, got {fps:g}")
     tell(f"aerodiff {__version__}: solve {scene_file}")
+    tell("reading the scene file and building its bodies ...")
     try:
         problem = _load(scene_file, ensemble)
     except io.SceneFileError as e:
@@ -62,6 +67,7 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     if max_steps is not None:
         settings = dataclasses.replace(settings, max_steps=max_steps)
     _describe_problem(problem, settings, tell)
+    tell(BEFORE_SOLVE)
     try:
         result = problem.solve(max_steps=settings.max_steps, verbose=not quiet)
     except (ValueError, TypeError, SimulationError) as e:  # e.g. too stiff for dt

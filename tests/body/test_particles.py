@@ -186,3 +186,43 @@ def test_tracers_stay_outside_the_half_body(half_body):
 def test_bad_input(kwargs, exc, words):
     with pytest.raises(exc, match=words):
         ad.Particles(**kwargs)
+
+
+def test_defaults_fall_like_a_light_leaf():
+    """The default particle (1 g) falls at m g / alpha, 1-2 m/s, not like a stone."""
+    p = ad.Particles([[0.0, 0.0, 1.0]])
+    assert 1.0 <= p.terminal_speed(9.81) <= 2.0
+    assert p.terminal_speed(9.81) == pytest.approx(1.5, rel=0.01)
+
+
+def test_random_places_n_particles_in_the_region():
+    import jax
+
+    box = ad.Box(lo=[-3.0, -1.0, 0.5], hi=[-1.0, 1.0, 1.5])
+    p = ad.Particles.random(40, jax.random.key(0), box, mass=2e-3, drag=[4e-3] * 40)
+    x = np.asarray(p.positions)
+    assert x.shape == (40, 3) and np.all(x >= [-3, -1, 0.5]) and np.all(x <= [-1, 1, 1.5])
+    np.testing.assert_array_equal(x, np.asarray(box.sample(jax.random.key(0), 40)))
+    assert np.all(np.asarray(p.mass) == 2e-3) and np.all(np.asarray(p.velocities) == 0)
+    default = ad.Particles.random(3, jax.random.key(1), ad.Sphere([0.0, 0.0, 1.0], 0.2),
+                                  velocities=np.ones((3, 3)))
+    assert default.terminal_speed(9.81) == ad.Particles([[0.0, 0, 0]]).terminal_speed(9.81)
+    assert np.all(np.asarray(default.velocities) == 1)
+
+
+@pytest.mark.parametrize(("args", "kwargs", "exc", "words"), [
+    ((0, "key", "box"), {}, ValueError, "Particles.random: n must be a positive integer"),
+    ((2.0, "key", "box"), {}, ValueError, "Particles.random: n must be"),
+    ((3, 0, "box"), {}, TypeError, "Particles.random: key must be a JAX random key"),
+    ((3, "key", [0.0, 0.0, 0.0]), {}, TypeError, "Particles.random: region must be a region"),
+    ((3, "key", "box"), {"mass": -1.0}, ValueError, "Particles.mass"),
+    ((3, "key", "box"), {"drag": [1e-3, 2e-3]}, ValueError, "Particles.drag"),
+    ((3, "key", "box"), {"velocities": np.zeros((2, 3))}, ValueError, "Particles.velocities"),
+])
+def test_random_bad_input(args, kwargs, exc, words):
+    import jax
+
+    stand_in = {"key": jax.random.key(0), "box": ad.Box(lo=[0.0, 0, 0], hi=[1.0, 1, 1])}
+    args = [stand_in.get(a, a) if isinstance(a, str) else a for a in args]
+    with pytest.raises(exc, match=words):
+        ad.Particles.random(*args, **kwargs)
