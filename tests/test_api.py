@@ -189,7 +189,7 @@ SIGNATURES = {
         "'xz', ground: 'float | Ground | None' = 0.0, color=None, cmap: 'str' ="
         " 'viridis', linewidth: 'float' = 0.8, alpha: 'float' = 0.85, markers: "
         "'bool' = True, legend: 'bool' = True, title: 'str | None' = None, "
-        'targets=None)'
+        'targets=None, flow=None)'
     ),
     'aerodiff.plot.regions': (
         "(items, ax=None, *, projection: 'str' = 'xz', color=None, alpha: "
@@ -217,14 +217,15 @@ SIGNATURES = {
     'aerodiff.plot.history': "(result, ax=None, *, title: 'str | None' = None)",
     'aerodiff.plot.before_after': (
         "(result, group: 'str', *, projection: 'str' = 'xz', targets=None, "
-        "ax=None, ground: 'float | Ground | None' = 0.0, **kwargs)"
+        "ax=None, ground: 'float | Ground | None' = 0.0, flows=None, **kwargs)"
     ),
     'aerodiff.plot.animate': (
         "(traj: 'Trajectory', group: 'str', path, *, fps: 'float' = 24, "
         "frames=None, size=(6, 4), dpi: 'int' = 100, projection: 'str' = '3d', "
         "progress: 'bool' = True, triangles=None, scale: 'float' = 1.0, trail: "
         "'bool' = True, targets=None, ground: 'float | Ground | None' = 0.0, "
-        "color='tab:orange', light=(0.3, -0.45, 0.85)) -> 'pathlib.Path'"
+        "color='tab:orange', light=(0.3, -0.45, 0.85), flow=None, min_leaf_px: "
+        "'float' = 4.0, legend: 'bool' = True) -> 'pathlib.Path'"
     ),
     'aerodiff.export.export': (
         "(traj: 'Trajectory', directory: 'str | Path', fps: 'float' = 24, "
