@@ -182,7 +182,7 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
             a = body.accelerations(xs, vs, flow.velocity_terms(xs, t), gravity)
             if ground is not None:
                 a = tuple(p + q for p, q in zip(a, ground.accelerations(xs, vs, h), strict=True))
-            v_new = tuple(vs[j] + h * a[j] for j in range(3))
+            v_new = body.velocity_update(xs, vs, a, h)
             new[name] = (tuple(xs[j] + h * v_new[j] for j in range(3)), v_new)
         return i + 1, new
 
@@ -228,13 +228,21 @@ def stability_rates(scene: Scene) -> StabilityRates:
     flow_speed = scene.flow.speed_bound()
     flow_gradient = scene.flow.gradient_bound()
     rates = StabilityRates()
-    for body in scene.bodies.values():
+    for name, body in scene.bodies.items():
         v0 = float(np.max(np.abs(np.asarray(body.initial_state()[1])))) * math.sqrt(3)
         relative = flow_speed + v0 + body.terminal_speed(g)
-        rates = rates + body.stability_rates(relative, flow_gradient)
+        rates = rates + _named(repr(name),
+                               body.stability_rates(relative, flow_gradient))
     if scene.ground is not None:
-        rates = rates + scene.ground.stability_rates()
+        rates = rates + _named("ground contact", scene.ground.stability_rates())
     return rates
+
+
+def _named(name: str, rates: StabilityRates) -> StabilityRates:
+    """``rates`` whose parts carry ``name`` (one part of that name when it has none)."""
+    parts = tuple((f"{name} {part}", w2, c) for part, w2, c in rates.parts) or (
+        (name, rates.omega2, rates.damping),)
+    return StabilityRates(rates.omega2, rates.damping, parts)
 
 
 def max_stable_dt(rates: StabilityRates) -> float:
@@ -267,13 +275,29 @@ def _check_stable(scene: Scene, dt: float, substeps: int) -> None:
             f"peak gradient {gradient:.3g} 1/s): a strength too large or a core radius too "
             "small for float arithmetic")
     need = math.ceil(dt / h_max)
+    implicit = ("integrate leaves' springs implicitly (Leaves(spring_integration="
+                "'implicit')), " if any("springs (explicit)" in part for part, _, _ in
+                                        rates.parts) else "")
     raise ValueError(
         f"simulate: the scene is too stiff for dt = {dt:.4g} s with substeps = {substeps} "
-        f"(largest stable step {h_max:.3g} s; stiffness omega^2 = {rates.omega2:.3g} 1/s^2 "
-        f"from springs, ground and the flow's peak gradient {gradient:.3g} 1/s; damping "
-        f"{rates.damping:.3g} 1/s at the flow's peak speed {speed:.3g} m/s). Use "
+        f"(largest stable step {h_max:.3g} s; stiffness omega^2 = {rates.omega2:.3g} 1/s^2, "
+        f"damping {rates.damping:.3g} 1/s; {_limits(rates, h)}; the flow's peak speed "
+        f"{speed:.3g} m/s, its peak gradient {gradient:.3g} 1/s). Use "
         f"substeps={need} (or dt <= {h_max * substeps:.3g}), soften springs or ground, "
-        "widen the cores or weaken the flow near the bodies, or pass check_stability=False.")
+        f"{implicit}widen the cores or weaken the flow near the bodies, or pass "
+        "check_stability=False.")
+
+
+def _limits(rates: StabilityRates, h: float) -> str:
+    """What limits the step: the parts of ``rates`` by their share of h^2 omega2 + 2 h c."""
+    if not rates.parts:
+        return "from springs, ground and the flow's peak gradient"
+    shares = sorted(((h * h * w2 + 2 * h * c, name) for name, w2, c in rates.parts),
+                    reverse=True)
+    total = sum(share for share, _ in shares) or 1.0
+    named = [f"{name} {100 * share / total:.0f}%" for share, name in shares
+             if share > 0.01 * total]
+    return "limited by " + ", ".join(named)
 
 
 def simulate(

@@ -52,7 +52,8 @@ SIGNATURES = {
         '(positions, triangles, masses, velocities=None, springs=None, '
         'rest_lengths=None, stiffness=1.0, damping=0.001, normal_drag=1.5, '
         "tangential_drag=0.2, normal_force: 'NormalForce' = 'paper', "
-        "axis_vertices: 'tuple[int, int] | None' = None)"
+        "axis_vertices: 'tuple[int, int] | None' = None, spring_integration: "
+        "'SpringIntegration' = 'explicit')"
     ),
     'aerodiff.LineDoublet': (
         "(centre: 'Parameter', moment: 'Parameter', axis: 'Parameter | None' = "
@@ -72,7 +73,12 @@ SIGNATURES = {
     'aerodiff.Particles': (
         "(positions: 'ArrayLike | Sequence[Any]', velocities: 'ArrayLike | "
         "Sequence[Any] | None' = None, mass: 'ArrayLike | Sequence[float]' = "
-        "0.001, drag: 'ArrayLike | Sequence[float]' = 0.002)"
+        "0.001, drag: 'ArrayLike | Sequence[float]' = 0.0065)"
+    ),
+    'aerodiff.Particles.random': (
+        "(n: 'int', key, region, *, mass: 'ArrayLike | Sequence[float]' = 0.001, "
+        "drag: 'ArrayLike | Sequence[float]' = 0.0065, velocities: 'ArrayLike | "
+        "Sequence[Any] | None' = None) -> 'Particles'"
     ),
     'aerodiff.Path': (
         "(bodies: 'str', points, times, *, indices: 'Sequence[int] | None' = "
@@ -259,11 +265,25 @@ def test_top_level_names():
     assert ast.literal_eval(out) == TOP_LEVEL
 
 
+def _named(dotted: str):
+    """What a dotted name names: its longest importable module, then attributes
+    (``aerodiff.Particles.random`` is a classmethod)."""
+    parts = dotted.split(".")
+    for i in range(len(parts) - 1, 0, -1):
+        try:
+            value = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for part in parts[i:]:
+            value = getattr(value, part)
+        return value
+    raise ImportError(dotted)
+
+
 def test_signatures_users_call():
     changed = {}
     for dotted, expected in SIGNATURES.items():
-        module, name = dotted.rsplit(".", 1)
-        got = str(inspect.signature(getattr(importlib.import_module(module), name)))
+        got = str(inspect.signature(_named(dotted)))
         if got != expected:
             changed[dotted] = got
     assert not changed, changed

@@ -22,16 +22,21 @@ BODY_KINDS = ("leaves", "particles")
 class StabilityRates(eqx.Module):
     """Rates that bound a stable time step (concrete floats).
 
-    ``omega2`` (1/s^2): the largest squared natural frequency of the body's elastic forces;
-    ``damping`` (1/s): the largest velocity-damping rate (drag, spring damping). Semi-implicit
-    Euler is stable for dt^2 omega2 + 2 dt damping < 4.
+    ``omega2`` (1/s^2): the largest squared natural frequency of the forces integrated
+    explicitly; ``damping`` (1/s): the largest velocity-damping rate of those (drag, spring
+    damping). Semi-implicit Euler is stable for dt^2 omega2 + 2 dt damping < 4. ``parts``:
+    where the rates come from, (name, omega2, damping) triples that sum to the two totals,
+    so that a refused step can say what limits it; forces integrated implicitly (leaves'
+    springs with ``spring_integration="implicit"``) are not among them.
     """
 
     omega2: float = 0.0
     damping: float = 0.0
+    parts: tuple[tuple[str, float, float], ...] = ()
 
     def __add__(self, other: StabilityRates) -> StabilityRates:
-        return StabilityRates(self.omega2 + other.omega2, self.damping + other.damping)
+        return StabilityRates(self.omega2 + other.omega2, self.damping + other.damping,
+                              self.parts + other.parts)
 
 
 class AbstractBody(eqx.Module):
@@ -50,6 +55,17 @@ class AbstractBody(eqx.Module):
             fluid_velocity: the flow's velocity at ``x``, a 3-tuple like ``x``.
             gravity: (3,) m/s^2.
         """
+
+    def velocity_update(self, x, v, acceleration, h) -> tuple[Array, Array, Array]:
+        """The new velocities (components) after a step of ``h`` s from positions ``x`` and
+        velocities ``v`` with the accelerations ``acceleration`` (the body's, the ground's
+        and gravity, each a 3-tuple of arrays of shape S).
+
+        Semi-implicit Euler, v + h a, unless a body integrates some of its forces
+        implicitly (:class:`~aerodiff.Leaves` with ``spring_integration="implicit"``).
+        """
+        a = acceleration
+        return v[0] + h * a[0], v[1] + h * a[1], v[2] + h * a[2]
 
     @abc.abstractmethod
     def stability_rates(self, relative_speed: float, flow_gradient: float = 0.0

@@ -35,6 +35,7 @@ from .._numerics import safe_norm
 from .base import AbstractBody, StabilityRates, from_component_major, to_component_major
 
 NormalForce = Literal["paper", "plate"]
+SpringIntegration = Literal["explicit", "implicit"]
 
 
 def _per_leaf(name, value, shape):
@@ -206,6 +207,15 @@ def _check_random(n, region, **ranges) -> None:
             raise ValueError(f"Leaves.random: {name} must be {span}, got {v!r}")
 
 
+def _spd_solve(matrix, rhs):
+    """x with matrix x = rhs for a batch of symmetric positive definite matrices (L, n, n)
+    and right-hand sides (L, n): a Cholesky factorisation (LAPACK on the CPU; measured
+    faster than an LU solve, a matrix-free conjugate gradient and Gauss-Jordan or Cholesky
+    written out in array operations, see benchmarks/README.md)."""
+    factor = jax.scipy.linalg.cho_factor(matrix, lower=True)
+    return jax.scipy.linalg.cho_solve(factor, rhs[..., None])[..., 0]
+
+
 class Leaves(AbstractBody):
     """L mass-spring leaves of one shared triangle topology.
 
@@ -228,6 +238,12 @@ class Leaves(AbstractBody):
         axis_vertices: (tip, stem) vertex indices that define a leaf's body x axis, used for
             its orientation; None: (1, 4), the tip and stem of :func:`leaf_template`'s seven
             vertices, or (1, 0) for a mesh of another size.
+        spring_integration: ``"explicit"`` (semi-implicit Euler for every force, the
+            reference; stiff springs need small steps) or ``"implicit"``: the springs and
+            their damping by linearised backward Euler (Baraff & Witkin 1998), one solve of
+            3V unknowns per leaf per step with the springs' Jacobians at the current
+            positions, while the aerodynamic, gravity and ground forces stay explicit; the
+            step is then limited by those alone (see :meth:`velocity_update`).
     """
 
     positions: Float[Array, "L V 3"]
@@ -242,11 +258,13 @@ class Leaves(AbstractBody):
     springs: tuple[tuple[int, int], ...] = eqx.field(static=True)
     normal_force: str = eqx.field(static=True)
     axis_vertices: tuple[int, int] = eqx.field(static=True)
+    spring_integration: str = eqx.field(static=True)
 
     def __init__(self, positions, triangles, masses, velocities=None, springs=None,
                  rest_lengths=None, stiffness=1.0, damping=1e-3, normal_drag=1.5,
                  tangential_drag=0.2, normal_force: NormalForce = "paper",
-                 axis_vertices: tuple[int, int] | None = None):
+                 axis_vertices: tuple[int, int] | None = None,
+                 spring_integration: SpringIntegration = "explicit"):
         self.positions = as_float_array("Leaves.positions", positions, ("L", "V", 3))
         n_leaves, n_verts, _ = self.positions.shape
         if n_leaves == 0:
@@ -280,6 +298,10 @@ class Leaves(AbstractBody):
             raise ValueError(
                 f"Leaves.normal_force must be 'paper' or 'plate', got {normal_force!r}")
         self.normal_force = normal_force
+        if spring_integration not in ("explicit", "implicit"):
+            raise ValueError(f"Leaves.spring_integration must be 'explicit' or 'implicit', "
+                             f"got {spring_integration!r}")
+        self.spring_integration = spring_integration
         if axis_vertices is None:
             axis_vertices = (1, 4) if n_verts == 7 else (1, 0)
         self.axis_vertices = _axis_vertices(axis_vertices, n_verts)
@@ -362,9 +384,73 @@ class Leaves(AbstractBody):
         acc = force / self.masses[None] + gravity[:, None, None]
         return acc[0], acc[1], acc[2]
 
+    def velocity_update(self, x, v, acceleration, h):
+        """New vertex velocities after a step of ``h`` s (components, shape (L, V) each).
+
+        ``"explicit"``: v + h a. ``"implicit"``: linearised backward Euler for the springs
+        (Baraff & Witkin 1998), per leaf
+
+            (M + h^2 K + h C) dv = h (M a + h K v) with K = -df_spring/dx, C = -df_spring/dv
+
+        at the current positions and velocities (``a`` holds every force, the springs' too),
+        v + dv. A spring of stiffness k, rest length l0 and damping c along u at length l
+        gives the 3x3 block k (u u^T + s (I - u u^T)) + c u u^T with s = max(1 - l0 / l, 0):
+        a compressed spring's negative transverse stiffness is dropped, so that the matrix
+        is symmetric positive definite (and the step stable) however the leaf is deformed.
+        """
+        if self.spring_integration == "explicit":
+            return super().velocity_update(x, v, acceleration, h)
+        spr = np.asarray(self.springs)
+        i, j = spr[:, 0], spr[:, 1]
+        n_leaves, n_verts = x[0].shape
+        dtype = x[0].dtype
+        xs, vs = jnp.stack(x), jnp.stack(v)  # (3, L, V)
+        d = xs[:, :, j] - xs[:, :, i]  # (3, L, S)
+        length = safe_norm(d, axis=0)
+        u = d / jnp.maximum(length, 1e-12)[None]
+        k = self.stiffness
+        # The transverse (geometric) stiffness k s of a spring stretched by s = 1 - l0 / l is
+        # what turns its tension with the spring; integrated implicitly it damps a tumbling
+        # leaf's spin (at one step per 1/240 s a free leaf lost 70% of its angular momentum
+        # in 0.5 s). So only the part of s beyond s_max, which an explicit step could not
+        # follow, is implicit: h^2 k s_max / m = 1/4 keeps the explicit rest stable with the
+        # six springs a vertex has at most; a compressed spring's negative transverse
+        # stiffness is left explicit too, which keeps the matrix positive definite.
+        spr_mass = jnp.minimum(self.masses[:, i], self.masses[:, j])
+        s_max = 0.25 * spr_mass / (h * h * k + 1e-30)
+        stretch = jnp.maximum(1.0 - self.rest_lengths / jnp.maximum(length, 1e-12) - s_max, 0.0)
+        # the right-hand side h (M a + h K v): K v pulls an end by k (s w + (1 - s) u (u.w))
+        # for the ends' velocity difference w, as the spring force does
+        w = vs[:, :, j] - vs[:, :, i]
+        uw = jnp.sum(u * w, 0)
+        _, inc = self._incidence_np(n_verts)  # (S, V): +1 at i, -1 at j
+        kv = (h * k * stretch)[None] * w + (h * k * (1.0 - stretch) * uw)[None] * u
+        rhs = h * (self.masses[None] * jnp.stack(acceleration) + kv @ jnp.asarray(inc, dtype))
+        iso = h * h * k * stretch
+        along = h * h * k * (1.0 - stretch) + h * self.damping
+        # One product assembles the (3V, 3V) matrices' 3x3 blocks of (V, V) vertex entries:
+        # each spring adds its 3x3 block to the (i, i) and (j, j) vertex entries and
+        # subtracts it from (i, j) and (j, i); then the masses on the diagonal. (Blocks
+        # concatenated: a transpose of the product into place took 3x longer on XLA:CPU.)
+        eye3 = jnp.asarray(np.eye(3), dtype)[:, :, None, None]
+        coef = along[None, None] * u[:, None] * u[None] + eye3 * iso[None, None]  # 3,3,L,S
+        pattern = jnp.asarray(np.einsum("sp,sq->spq", inc, inc).reshape(len(spr), -1), dtype)
+        blocks = (coef @ pattern).reshape(3, 3, n_leaves, n_verts, n_verts)
+        mass = self.masses[:, :, None] * jnp.asarray(np.eye(n_verts), dtype)[None]
+        matrix = jnp.concatenate(
+            [jnp.concatenate([blocks[a, b] + mass if a == b else blocks[a, b]
+                              for b in range(3)], -1) for a in range(3)], -2)
+        n = 3 * n_verts
+        dv = _spd_solve(matrix, rhs.transpose(1, 0, 2).reshape(n_leaves, n))  # (L, 3V)
+        return tuple(v[c] + dv[:, c * n_verts:(c + 1) * n_verts] for c in range(3))
+
     def _incidence(self, n_verts: int, dtype):
         """Constant (T, V) and (S, V) matrices: each triangle's force goes (a third, already
         in f_tri) to its three vertices; a spring pulls its ends with opposite signs."""
+        tri, spr = self._incidence_np(n_verts)
+        return jnp.asarray(tri, dtype), jnp.asarray(spr, dtype)
+
+    def _incidence_np(self, n_verts: int) -> tuple[np.ndarray, np.ndarray]:
         tri = np.zeros((len(self.triangles), n_verts))
         for t, verts in enumerate(self.triangles):
             tri[t, list(verts)] = 1.0
@@ -372,7 +458,7 @@ class Leaves(AbstractBody):
         for s, (i, j) in enumerate(self.springs):
             spr[s, i] += 1.0
             spr[s, j] -= 1.0
-        return jnp.asarray(tri, dtype), jnp.asarray(spr, dtype)
+        return tri, spr
 
     def vertex_areas(self) -> np.ndarray:
         """Area (m^2) attributed to each vertex (a third of each adjacent triangle), (L, V)."""
@@ -385,9 +471,21 @@ class Leaves(AbstractBody):
 
     def stability_rates(self, relative_speed: float, flow_gradient: float = 0.0
                         ) -> StabilityRates:
+        """The rates of the forces integrated explicitly: the springs' (exact largest
+        eigenvalues of M^-1 K and M^-1 C at rest) unless ``spring_integration="implicit"``,
+        the aerodynamic drag rate c = (2 alpha_n |v_rel| + alpha_t) A / m at
+        ``relative_speed`` and the flow's pull c G."""
         if not is_concrete(self):
             return StabilityRates()
         m = np.asarray(self.masses, np.float64)
+        area = self.vertex_areas()
+        an = np.asarray(self.normal_drag)[:, None]
+        at = np.asarray(self.tangential_drag)[:, None]
+        aero = float((area * (2 * an * relative_speed + at) / m).max())
+        parts = (("aerodynamic drag", 0.0, aero),
+                 ("drag rate x the flow's gradient", aero * flow_gradient, 0.0))
+        if self.spring_integration == "implicit":
+            return StabilityRates(aero * flow_gradient, aero, parts)
         x = np.asarray(self.positions, np.float64)
         n_leaves, n_verts = m.shape
         # exact largest eigenvalues of M^-1 K and M^-1 C for the springs at rest
@@ -404,13 +502,10 @@ class Leaves(AbstractBody):
                     mat[:, 3 * a:3 * a + 3, 3 * c:3 * c + 3] += sign * b
         w = 1.0 / np.sqrt(np.repeat(m, 3, axis=1))
         scale = w[:, :, None] * w[:, None, :]
-        omega2 = np.linalg.eigvalsh(stiff * scale)[:, -1].max()
-        spring_damping = np.linalg.eigvalsh(damp * scale)[:, -1].max()
-        area = self.vertex_areas()
-        an = np.asarray(self.normal_drag)[:, None]
-        at = np.asarray(self.tangential_drag)[:, None]
-        aero = (area * (2 * an * relative_speed + at) / m).max()
-        return StabilityRates(float(omega2 + aero * flow_gradient), float(spring_damping + aero))
+        omega2 = float(np.linalg.eigvalsh(stiff * scale)[:, -1].max())
+        spring_damping = float(np.linalg.eigvalsh(damp * scale)[:, -1].max())
+        parts = (("springs (explicit)", omega2, spring_damping), *parts)
+        return StabilityRates(omega2 + aero * flow_gradient, spring_damping + aero, parts)
 
     def terminal_speed(self, gravity_norm: float) -> float:
         area = self._areas_np().sum(-1)
