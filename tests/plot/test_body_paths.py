@@ -5,6 +5,7 @@ import pytest
 
 import aerodiff as ad
 from aerodiff import plot
+from tests.plot.pictures import by_gid, gids
 
 
 @pytest.fixture(scope="module")
@@ -64,3 +65,50 @@ def test_trajectories_refuses_bad_input(straight):
         plot.trajectories(traj, "leaves", ax=Figure().add_subplot())
     with pytest.raises(ValueError, match="3D Axes"):
         plot.trajectories(traj, "dust", ax=Figure().add_subplot(), projection="3d")
+
+
+def test_caught_and_missed_paths_in_two_colours_counted_in_the_legend(straight):
+    """Body 0 rises through a downward-facing mouth at (1, 0, 2) at t = 1 s; body 1 passes
+    2 m from it: caught 1, missed 1. A Keyframe there at t = 1 s marks both bodies."""
+    from matplotlib.colors import to_rgba
+    from matplotlib.figure import Figure
+
+    from aerodiff.plot._outcomes import MET_COLOUR, UNMET_COLOUR
+
+    traj, c = straight
+    mouth = ad.Disk(centre=[1.0, 0.0, 2.0], normal=[0.0, 0.0, -1.0], radius=0.5)
+    targets = [ad.Keyframe("dust", time=1.0, region=ad.Sphere([1.0, 0.0, 2.0], 0.3),
+                           name="meet"),
+               ad.Capture("dust", mouth, by=2.0, name="mouth")]
+    ax = Figure().add_subplot()
+    plot.trajectories(traj, "dust", ax=ax, targets=targets)
+    (caught,) = by_gid(ax, "trajectory:dust:0")
+    (missed,) = by_gid(ax, "trajectory:dust:1")
+    assert to_rgba(caught.get_color()) == to_rgba(MET_COLOUR)  # the Capture colours them
+    assert to_rgba(missed.get_color()) == to_rgba(UNMET_COLOUR)
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend[:2] == ["caught 1 / 2", "missed 1 / 2"]
+    assert "mouth (bin)" in legend and "meet at t = 1 s" in legend
+    assert "bodies at t = 1 s (meet: 1 in)" in legend
+    # the bodies where they are at the Keyframe's time, filled where they meet it
+    (at,) = by_gid(ax, "keyframe:0")
+    np.testing.assert_allclose(at.get_offsets(), c[1][:, [0, 2]])
+    assert at.get_facecolors()[0][:3] == pytest.approx(to_rgba(MET_COLOUR)[:3])
+    assert at.get_facecolors()[1][:3] == pytest.approx((1.0, 1.0, 1.0))
+    # a Keyframe alone: met and not met, named
+    ax = Figure().add_subplot()
+    plot.trajectories(traj, "dust", ax=ax, targets=targets[:1])
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend[:2] == ["met (meet) 1 / 2", "not met (meet) 1 / 2"]
+
+
+def test_trajectories_draw_the_flow_s_primitives(straight):
+    from matplotlib.figure import Figure
+
+    traj, _ = straight
+    flow = ad.Flow(wind=ad.Uniform([2.0, 0.0, 0.0]),
+                   swirl=ad.LineVortex([[0.5, 0.0, 1.0]], strength=1.0, axis=[0.0, 1.0, 0.0]))
+    ax = Figure().add_subplot()
+    plot.trajectories(traj, "dust", ax=ax, flow=flow)
+    assert gids(ax, "glyph:") == {"glyph:uniform:wind:0", "glyph:vortex:swirl:0"}
+    assert "wind: 2 m/s" in [t.get_text() for t in ax.texts]

@@ -39,3 +39,37 @@ def test_trajectories_draw_targets_and_regions(sim):
     ax3 = Figure().add_subplot(projection="3d")
     plot.regions(targets, ax3, projection="3d")
     assert len(by_gid(ax3, "region:1:Keyframe")) == 6 + 1  # 2 rectangles, 4 edges, a label
+
+
+def test_a_capture_mouth_is_drawn_as_a_bin_and_avoid_regions_as_light_keep_out_zones():
+    mouth = ad.Disk(centre=[0.0, 0.0, 0.9], normal=[0.0, 0.0, 1.0], radius=0.3)
+    walls = [ad.Box([-0.45, -0.45, -0.2], [-0.3, 0.45, 0.85]),
+             ad.Box([0.3, -0.45, -0.2], [0.45, 0.45, 0.85])]
+    targets = [ad.Capture("leaves", mouth, by=4.0, name="mouth"),
+               *(ad.Avoid("leaves", w, name=f"wall {k}") for k, w in enumerate(walls)),
+               ad.Path("leaves", points=[[0, 0, 1], [1, 0, 2]], times=[1.0, 2.0],
+                       tolerance=0.25, name="route")]
+    ax = Figure().add_subplot()
+    plot.regions(targets, ax, projection="xz")
+    # the rim in bold at the mouth's height, and the bin behind it down to the ground
+    rim = first(ax, "region:0:Capture", "Line2D")
+    np.testing.assert_allclose(rim.get_ydata(), 0.9, atol=1e-9)
+    assert rim.get_linewidth() >= 2.0
+    (sketch,) = by_gid(ax, "region:0:Capture:bin")
+    xy = sketch.get_xy()
+    np.testing.assert_allclose([xy[:, 0].min(), xy[:, 0].max(), xy[:, 1].min(),
+                                xy[:, 1].max()], [-0.3, 0.3, 0.0, 0.9], atol=1e-3)
+    assert sketch.get_linestyle() == "--"
+    # named where it is; keep-out zones light, dotted, unnamed, once in the legend
+    texts = [t.get_text() for t in ax.texts]
+    assert "mouth" in texts and not any("wall" in t for t in texts)
+    for k in (1, 2):
+        zone = first(ax, f"region:{k}:Avoid", "Rectangle")
+        assert zone.get_hatch() is None and zone.get_facecolor()[3] < 0.1
+        assert zone.get_linestyle() == ":"
+    labels = ax.get_legend_handles_labels()[1]
+    assert labels == ["mouth (bin)", "keep out", "route (path, within 0.25 m)"]
+    # the path's tolerance about each key point
+    rings = by_gid(ax, "region:3:Path:tolerance")
+    assert [r.radius for r in rings] == [0.25, 0.25]
+    np.testing.assert_allclose([r.center for r in rings], [[0, 1], [1, 2]])

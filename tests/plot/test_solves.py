@@ -49,10 +49,12 @@ def test_before_after_side_by_side_on_one_scale(design):
     mouth = ad.Disk(centre=[1.0, 0.0, 0.2], normal=[0.0, 0.0, 1.0], radius=0.3)
     fig = Figure(figsize=(10, 4))
     axes = fig.subplots(1, 2)
-    assert plot.before_after(design, "dust", targets=[mouth], ax=axes) is fig
+    flow = design.scene.flow
+    assert plot.before_after(design, "dust", targets=[mouth], ax=axes, flows=(flow, flow)) is fig
     for a in axes:
         assert gids(a, "trajectory:") == {"trajectory:dust:0", "trajectory:dust:1"}
         assert gids(a, "region:") == {"region:0:Disk"}
+        assert "glyph:vortex:cyclone:0" in gids(a, "glyph:")
     assert axes[0].get_title() == "before: targets met 0/2"
     assert axes[1].get_title() == "after: targets met 2/2"
     assert axes[0].get_xlim() == axes[1].get_xlim()
