@@ -3,6 +3,8 @@ the decay of a plucked leaf, a falling and a blown leaf against the explicit int
 many substeps, gradients against float64 finite differences, one step per 1/240 s in a
 strong vortex core, and the stability check."""
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -14,13 +16,13 @@ from aerodiff import sim
 
 DT = 1 / 240
 STILL = ad.Flow(still=ad.Uniform(velocity=[0.0, 0.0, 0.0]))
-SPRINGS = {"stiffness": 30.0, "damping": 0.01}  # the built-in scenes' leaves
+K, C = 30.0, 0.01  # the built-in scenes' leaf springs: stiffness N/m, damping N s/m
 
 
 def _leaves(mode, n=3, seed=0, region=None, **kw):
     region = region or ad.Box(lo=[-0.5, -0.5, 1.0], hi=[0.5, 0.5, 2.0])
     return ad.Leaves.random(n, jax.random.key(seed), region, spring_integration=mode,
-                            **SPRINGS, **kw)
+                            stiffness=K, damping=C, **kw)
 
 
 def _lengths(positions, leaves):
@@ -32,7 +34,8 @@ def _lengths(positions, leaves):
 def test_spring_integration_is_checked():
     verts, tris = ad.leaf_template()
     with pytest.raises(ValueError, match="spring_integration must be 'explicit' or 'implicit'"):
-        ad.Leaves(verts[None], tris, 1e-4, spring_integration="backward")
+        ad.Leaves(verts[None], tris, 1e-4,
+                  spring_integration="backward")  # pyright: ignore[reportArgumentType]
 
 
 def test_rest_shape_is_kept():
@@ -55,9 +58,10 @@ def test_plucked_leaf_rings_down():
     verts, tris = ad.leaf_template(0.07, 0.05, 0.003)
     plucked = verts.copy()
     plucked[0, 2] += 0.005
-    rest = ad.Leaves(verts[None], tris, 2e-4, **SPRINGS)
-    leaves = ad.Leaves(plucked[None], tris, 2e-4, rest_lengths=rest.rest_lengths, **SPRINGS,
-                       normal_drag=0.0, tangential_drag=0.0, spring_integration="implicit")
+    rest = ad.Leaves(verts[None], tris, 2e-4, stiffness=K, damping=C)
+    leaves = ad.Leaves(plucked[None], tris, 2e-4, rest_lengths=rest.rest_lengths, stiffness=K,
+                       damping=C, normal_drag=0.0, tangential_drag=0.0,
+                       spring_integration="implicit")
     scene = ad.Scene(STILL, {"leaves": leaves}, gravity=(0.0, 0.0, 0.0))
     traj = ad.simulate(scene, 0.5, DT, check_stability=False)
     stretch = _lengths(traj["leaves"].positions, leaves) - np.asarray(leaves.rest_lengths)
@@ -107,7 +111,7 @@ def test_free_spin_keeps_its_angular_momentum():
     an explicit step can follow it (implicit, it spun the leaf down by 70% in 0.5 s)."""
     verts, tris = ad.leaf_template(0.07, 0.05, 0.003)
     vel = np.cross([3.0, 20.0, 8.0], verts - verts.mean(0))
-    leaves = ad.Leaves(verts[None], tris, 2e-4, velocities=vel[None], **SPRINGS,
+    leaves = ad.Leaves(verts[None], tris, 2e-4, velocities=vel[None], stiffness=K, damping=C,
                        normal_drag=0.0, tangential_drag=0.0, spring_integration="implicit")
     traj = ad.simulate(ad.Scene(STILL, {"leaves": leaves}, gravity=(0.0, 0.0, 0.0)), 0.5, DT,
                        save_every=120, check_stability=False)
@@ -129,9 +133,7 @@ def test_one_step_stays_finite_in_a_strong_vortex_core():
     stretched = centre + 2.0 * (rest.positions - centre)
 
     def run(mode):
-        leaves = ad.Leaves(stretched, rest.triangles, rest.masses, stiffness=rest.stiffness,
-                           damping=rest.damping, rest_lengths=rest.rest_lengths,
-                           spring_integration=mode)
+        leaves = dataclasses.replace(rest, positions=stretched, spring_integration=mode)
         traj = ad.simulate(ad.Scene(core, {"leaves": leaves}), 0.5, DT, save_every=30,
                            check_stability=False, throw=False)
         return leaves, traj
@@ -148,11 +150,8 @@ def test_stability_check_drops_the_springs():
     """Implicit springs leave the aerodynamic drag, its pull by the flow's gradient and the
     ground to limit the step, and the refusal names them."""
     scene, _ = ad.scenes.get("cyclone_bin", n=4)
-    lv = scene["leaves"]
     implicit = eqx.tree_at(lambda s: s.bodies["leaves"], scene,
-                           ad.Leaves(lv.positions, lv.triangles, lv.masses,
-                                     stiffness=lv.stiffness, damping=lv.damping,
-                                     spring_integration="implicit"))
+                           dataclasses.replace(scene["leaves"], spring_integration="implicit"))
     explicit_dt = sim.max_stable_dt(sim.stability_rates(scene))
     rates = sim.stability_rates(implicit)
     assert sim.max_stable_dt(rates) > 2.5 * explicit_dt
