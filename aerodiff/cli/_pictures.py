@@ -83,6 +83,7 @@ def write_before_after(path: Path, problem: Problem, result: DesignResult, name:
                               targets=targets, flow=flow, legend=False)
         for row, (a, b) in enumerate(((0, 2), (0, 1))):
             _limits(axes[row, col], lo[[a, b]], hi[[a, b]], bool(to_scale[row]))
+        _legend_below(axes[0, col], float(heights[0]))
     fig.suptitle(f"aerodiff solve {name}: before and after {result.stats['iterations']} "
                  f"solver steps: {outcome_words(result.result)}")
     _save(fig, path)
@@ -95,6 +96,19 @@ def panel_heights(span: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarra
     natural = width * span[[2, 1]] / max(float(span[0]), 1e-9)
     heights = np.clip(natural, 1.6, 5.0)
     return heights, np.isclose(heights, natural, rtol=0.25)
+
+
+def _legend_below(ax, height: float) -> None:
+    """Move the Axes' legend under it (below the x label, ``height`` inches being the
+    panel's), in columns: inside a short side view it hides the paths."""
+    legend = ax.get_legend()
+    if legend is None:
+        return
+    handles = legend.legend_handles
+    labels = [t.get_text() for t in legend.get_texts()]
+    legend.remove()
+    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.42 / height),
+              ncols=min(4, len(labels)), fontsize="x-small", frameon=False)
 
 
 def _limits(ax, lo: np.ndarray, hi: np.ndarray, to_scale: bool) -> None:

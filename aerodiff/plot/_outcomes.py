@@ -61,8 +61,8 @@ def as_items(items) -> list:
 
 
 def target_name(target: AbstractTarget) -> str:
-    """What the picture calls a target: its name, or its kind and group."""
-    return target.name or f"{type(target).__name__}({target.bodies})"
+    """What the picture calls a target: its name, or its kind (``"path"``)."""
+    return target.name or type(target).__name__.lower()
 
 
 def body_outcome(items, traj: Trajectory, group: str) -> BodyOutcome | None:

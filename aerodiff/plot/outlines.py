@@ -94,7 +94,7 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
 
 def _target_text(item) -> str:
     """A target's name in the picture; a Keyframe's with its time."""
-    name = item.name or f"{type(item).__name__}({item.bodies})"
+    name = item.name or type(item).__name__.lower()
     return f"{name} at t = {item.time:g} s" if isinstance(item, Keyframe) else name
 
 
@@ -256,9 +256,9 @@ def _draw_path(ax, path: Path, projection, gid, color, labels):
     dense_t = np.linspace(times[0], times[-1], 30 * len(times))
     curve = np.asarray(path.at(dense_t))
     idx = list(PROJECTIONS[projection])
-    name = path.name or f"Path({path.bodies})"
+    within = f"path within {path.tolerance:g} m"
     ax.plot(*(curve[:, k] for k in idx), color=color, lw=1.3, ls="--", gid=gid, zorder=3,
-            label=f"{name} (path, within {path.tolerance:g} m)")
+            label=f"{path.name}: {within}" if path.name else within)
     ax.plot(*(points[:, k] for k in idx), "o", color=color, ms=5, gid=gid, zorder=4)
     for p in points:  # the tolerance: a body must pass each key point within it
         for line in _region_outlines(Sphere(p, path.tolerance)) if projection == "3d" else []:
@@ -268,7 +268,7 @@ def _draw_path(ax, path: Path, projection, gid, color, labels):
             from matplotlib.patches import Circle
 
             ax.add_patch(Circle((float(p[idx[0]]), float(p[idx[1]])), path.tolerance,
-                                facecolor=(0, 0, 0, 0), edgecolor=color, lw=0.8, alpha=0.7,
+                                fill=False, edgecolor=color, lw=0.8, alpha=0.7,
                                 gid=f"{gid}:tolerance", zorder=3))
     if labels:
         for p, tk in zip(points, times, strict=True):

@@ -68,7 +68,7 @@ def test_a_capture_mouth_is_drawn_as_a_bin_and_avoid_regions_as_light_keep_out_z
         assert zone.get_hatch() is None and zone.get_facecolor()[3] < 0.1
         assert zone.get_linestyle() == ":"
     labels = ax.get_legend_handles_labels()[1]
-    assert labels == ["mouth (bin)", "keep out", "route (path, within 0.25 m)"]
+    assert labels == ["mouth (bin)", "keep out", "route: path within 0.25 m"]
     # the path's tolerance about each key point
     rings = by_gid(ax, "region:3:Path:tolerance")
     assert [r.radius for r in rings] == [0.25, 0.25]
