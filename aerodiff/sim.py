@@ -335,7 +335,7 @@ def simulate(
     for name, value in (("t1", t1), ("dt", dt)):
         positive_number(f"simulate: {name}", value, "of seconds")
     for name, value in (("save_every", save_every), ("substeps", substeps)):
-        if not isinstance(value, int) or value < 1:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"simulate: {name} must be a positive integer, got {value!r}")
     if checkpoint not in ("nested", "step", "none"):
         raise ValueError(

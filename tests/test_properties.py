@@ -50,3 +50,13 @@ def test_bad_inputs_are_refused_by_name(seed, index):
     case = fuzz.bad_inputs(np.random.default_rng(seed))[index]
     probe = fuzz.probe_bad_input(case)
     assert probe.outcome == "clear", (case.label, probe.outcome, probe.detail)
+
+
+def test_every_bad_input_case_once():
+    """Each case of the catalogue at least once (hypothesis above draws among them)."""
+    unclear = []
+    for case in fuzz.bad_inputs(np.random.default_rng(1)):
+        probe = fuzz.probe_bad_input(case)
+        if probe.outcome != "clear":
+            unclear.append((case.label, probe.outcome, probe.detail))
+    assert not unclear, unclear
