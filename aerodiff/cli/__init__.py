@@ -3,7 +3,8 @@
 ``aerodiff demo [NAME]`` solves a built-in design problem, or simulates a built-in scene
 (:mod:`aerodiff.scenes`), and writes a picture of the bodies' paths (``trajectories.png``),
 a report (``report.json``, or ``summary.json`` for a forward scene) and an animation of the
-(solved) scene (``animation.gif``, unless ``--no-animation``).
+(solved) scene (``animation.gif``, unless ``--no-animation``); ``aerodiff demo NAME
+--save-toml FILE`` writes the built-in design problem as a scene file and solves nothing.
 
 ``aerodiff solve scene.toml --out DIR`` solves the design problem of a scene file
 (:mod:`aerodiff.io`) and writes the solved scene (``solved.toml``), a report

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -159,6 +160,25 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
     return status
 
 
+def save_problem(name: str, path: Path | str, *, small: bool = False, seed: int = 0,
+                 body: str | None = None) -> int:
+    """Write the built-in design problem ``name`` (:func:`aerodiff.scenes.problem` at
+    ``small``, ``seed``, ``body``) as a scene file at ``path`` (:func:`aerodiff.io.save`),
+    without solving it; says where it wrote. Returns 0, or 1 when the file cannot be
+    written (the reason on stderr)."""
+    path = Path(path)
+    say(f"aerodiff {__version__}: the design problem {name!r} "
+        f"({'small' if small else 'full'} size, seed {seed}) as a scene file ...")
+    problem = scenes.problem(name, small=small, seed=seed, **body_kwargs(body))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        io.save(problem, path)
+    except OSError as e:
+        print(f"aerodiff demo: --save-toml: cannot write {path}: {e.strerror or e}",
+              file=sys.stderr)
+        return 1
+    say(f"wrote {path}; solve it with: aerodiff solve {path}")
+    return 0
 
 
 @contextlib.contextmanager

@@ -28,6 +28,11 @@ def main(argv: list[str] | None = None) -> int:
                      export=args.export, fps=args.fps, ensemble=args.ensemble)
     if args.list:
         return list_scenes()
+    if args.save_toml is not None:
+        from ._demo import save_problem
+
+        return save_problem(args.name, args.save_toml, small=args.small, seed=args.seed,
+                            body=args.body)
     from .. import scenes
     from ._demo import demo, demo_solve
 

@@ -21,6 +21,7 @@ EXIT_NOT_SOLVED = 3  # the files are written, but the design does not meet its g
 # them against the registry.
 SCENE_NAMES = ("leaves", "cyclone_bin", "slide", "path")
 WITH_BODY = ("cyclone_bin", "slide", "path")
+PROBLEM_NAMES = ("cyclone_bin", "slide", "path")  # aerodiff.scenes.problem_names()
 
 
 def parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
@@ -42,7 +43,8 @@ def _add_demo(commands) -> argparse.ArgumentParser:
         "demo", help="solve or simulate a built-in scene and write pictures and a report",
         description="Solve a built-in design problem (cyclone_bin, slide, path: write "
         "trajectories.png before/after and report.json) or simulate a built-in scene (write "
-        "trajectories.png and summary.json).",
+        "trajectories.png and summary.json). With --save-toml FILE, write the design problem "
+        "as a scene file instead, to edit and solve with aerodiff solve FILE.",
     )
     demo_parser.add_argument(
         "name", nargs="?", default=DEFAULT_DEMO, metavar="NAME",
@@ -62,6 +64,10 @@ def _add_demo(commands) -> argparse.ArgumentParser:
     demo_parser.add_argument("--body", choices=["leaves", "particles"], default=None,
                              help="six-triangle leaves or particle leaves (default: the "
                              "scene's: leaves for cyclone_bin, particles for slide and path)")
+    demo_parser.add_argument("--save-toml", type=Path, default=None, metavar="FILE",
+                             help="write the design problem NAME (at --small, --seed, --body) "
+                             "as a scene file to FILE and exit, without solving it (then: "
+                             "aerodiff solve FILE)")
     return demo_parser
 
 
@@ -104,3 +110,9 @@ def check_demo(args: argparse.Namespace, demo_parser: argparse.ArgumentParser) -
     if args.body and args.name not in WITH_BODY:
         demo_parser.error(f"--body: the scene {args.name!r} has one kind of body; "
                           f"--body is for {', '.join(WITH_BODY)}")
+    if args.save_toml is not None and args.name not in PROBLEM_NAMES:
+        demo_parser.error(f"--save-toml: the scene {args.name!r} is not a design problem; "
+                          f"--save-toml is for {', '.join(PROBLEM_NAMES)}")
+    if args.save_toml is not None and args.save_toml.is_dir():
+        demo_parser.error(f"--save-toml: {args.save_toml} is a folder; give a file name "
+                          "(e.g. bin.toml)")
