@@ -8,6 +8,7 @@ argument answer at once, and the commands import the library only when they run.
 from __future__ import annotations
 
 import argparse
+import textwrap
 from pathlib import Path
 
 from .._version import __version__
@@ -22,6 +23,7 @@ EXIT_NOT_SOLVED = 3  # the files are written, but the design does not meet its g
 SCENE_NAMES = ("leaves", "cyclone_bin", "slide", "path")
 WITH_BODY = ("cyclone_bin", "slide", "path")
 PROBLEM_NAMES = ("cyclone_bin", "slide", "path")  # aerodiff.scenes.problem_names()
+SCENE_FILES_DOC = "docs/scene-files.md"  # the scene-file reference, in the repository
 
 
 def parsers() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
@@ -71,15 +73,29 @@ def _add_demo(commands) -> argparse.ArgumentParser:
     return demo_parser
 
 
+class _WholePaths(argparse.HelpFormatter):
+    """argparse's help, with lines never broken at a hyphen (a path such as
+    docs/scene-files.md stays whole)."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        text = " ".join(text.split())
+        return textwrap.fill(text, width, initial_indent=indent, subsequent_indent=indent,
+                             break_on_hyphens=False)
+
+
 def _add_solve(commands) -> None:
     """``aerodiff solve SCENE.toml ...``."""
     solve_parser = commands.add_parser(
         "solve", help="solve a scene file's design problem; write the solved scene and a report",
-        description="Solve the design problem of a TOML scene file (see aerodiff.io); write "
+        description="Solve the design problem of a TOML scene file; write "
         "solved.toml, report.json and trajectories.png (before and after) into DIR. Exit "
         "status 0: solved (the [solve] goals met by its goal_fraction of the bodies); "
         f"{EXIT_NOT_SOLVED}: not solved (the best design is written); 2: bad arguments or "
         "scene file.",
+        epilog=f"Scene files: every table and key, with units and defaults, in {SCENE_FILES_DOC} "
+        "of the aerodiff repository (aerodiff.io reads them); aerodiff demo NAME --save-toml "
+        "FILE writes a built-in problem as one.",
+        formatter_class=_WholePaths,
     )
     solve_parser.add_argument("scene", type=Path, metavar="SCENE.toml", help="the scene file")
     solve_parser.add_argument("--out", type=Path, default=None, metavar="DIR",
