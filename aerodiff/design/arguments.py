@@ -97,8 +97,10 @@ def _check_fits(free: FreeParameters, scene: Scene) -> None:
     """Refuse free parameters made for another scene (no bare KeyError after compiling)."""
     from .catalogue import Catalogue
 
-    names = set(Catalogue.of(scene).leaves)
-    missing = [n for group in free.tied for n in group if n not in names]
+    catalogue = Catalogue.of(scene)
+    # a Track's plain name (its values) is as free(scene, ...) takes it
+    missing = [n for group in free.tied for n in group
+               if catalogue.aliases.get(n, n) not in catalogue.leaves]
     if missing:
         raise ValueError(f"solve: free names {', '.join(missing)}, which this scene does not "
                          "have: make the free parameters from this scene, free(scene, ...)")

@@ -192,3 +192,15 @@ def test_bad_input_is_refused_before_tracing():
     with pytest.raises(ValueError, match="ensemble member"):
         solve(scene, [target], fp, T1, DT,
               ensemble=[{"dust": ad.Particles(jnp.zeros((5, 3)))}])
+
+
+def test_a_track_freed_by_its_plain_name_fits_its_scene():
+    """free(scene, "flow.wind.velocity") of a Track frees its values; solve's check that the
+    free parameters fit the scene takes that name (it refused it as missing)."""
+    from aerodiff.design.arguments import _check_fits
+
+    wind = ad.Track([0.0, T1], [[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform(wind)), _scene().bodies, gravity=(0.0, 0.0, 0.0))
+    _check_fits(free(scene, "flow.wind.velocity"), scene)
+    _check_fits(free(scene, "flow.wind.velocity.times", bounds={
+        "flow.wind.velocity.times": (-1.0, 1.0)}), scene)
