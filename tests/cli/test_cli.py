@@ -81,6 +81,7 @@ def test_demo_writes_an_animation_of_the_scene(demo, summary):
     assert len(frames) == round(duration * 4) + 1
     assert all(f.std() > 0.02 for f in frames)  # not blank
     assert np.abs(frames[-1] - frames[0]).max() > 0.2  # the leaves moved
+    assert frames[0].shape[1] >= 960  # leaves of several pixels, a legend beside them
     assert "animation.gif" in demo[1]
 
 
@@ -416,6 +417,16 @@ def test_solve_picture_shows_before_and_after(solved):
     assert rgb.std() > 0.05
     half = rgb.shape[1] // 2
     assert not np.allclose(rgb[:, :half], rgb[:, half:2 * half])  # the paths differ
+
+
+def test_pictures_stretch_a_view_too_flat_to_read_at_one_scale():
+    """A 100 m run 1 m wide: the top view is stretched to a readable height (and says so),
+    a side view of comparable ranges stays to scale."""
+    from aerodiff.cli._pictures import panel_heights
+
+    heights, to_scale = panel_heights(np.array([100.0, 1.0, 40.0]), 5.5)
+    assert heights[1] >= 1.6 and not to_scale[1]
+    assert heights[0] == pytest.approx(5.5 * 40 / 100) and to_scale[0]
 
 
 def test_interrupted_solve_still_writes_its_best_design(tmp_path, monkeypatch):
