@@ -18,6 +18,7 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from . import flow as flow
     from . import geometry as geometry
     from . import io as io
+    from . import obstacles as obstacles
     from . import plot as plot
     from . import scene as scene
     from . import scenes as scenes
@@ -56,6 +57,14 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from .geometry import Disk as Disk
     from .geometry import Point as Point
     from .geometry import Sphere as Sphere
+    from .obstacles import AbstractObstacle as AbstractObstacle
+    from .obstacles import Bin as Bin
+    from .obstacles import BoxObstacle as BoxObstacle
+    from .obstacles import Contact as Contact
+    from .obstacles import CylinderObstacle as CylinderObstacle
+    from .obstacles import MeshObstacle as MeshObstacle
+    from .obstacles import PlaneObstacle as PlaneObstacle
+    from .obstacles import SphereObstacle as SphereObstacle
     from .scene import Scene as Scene
     from .sim import RESULTS as RESULTS
     from .sim import BodyTrajectory as BodyTrajectory
@@ -98,6 +107,14 @@ _EXPORTS: dict[str, str] = {
     "Disk": "geometry",
     "Point": "geometry",
     "Sphere": "geometry",
+    "AbstractObstacle": "obstacles",
+    "Bin": "obstacles",
+    "BoxObstacle": "obstacles",
+    "Contact": "obstacles",
+    "CylinderObstacle": "obstacles",
+    "MeshObstacle": "obstacles",
+    "PlaneObstacle": "obstacles",
+    "SphereObstacle": "obstacles",
     "Scene": "scene",
     "RESULTS": "sim",
     "BodyTrajectory": "sim",
@@ -108,13 +125,15 @@ _EXPORTS: dict[str, str] = {
 # the public names: those above, the subpackages a user reaches as ad.io, ad.plot, ... and the
 # modules the names above live in (ad.flow, ad.sim, ...), attributes as if imported eagerly
 __all__ = [
-    "RESULTS", "AbstractBody", "AbstractPrimitive", "AbstractRegion", "AbstractTarget", "Avoid",
-    "BodyTrajectory", "Box", "Capture", "Cylinder", "DesignResult", "Disk", "Flow",
-    "FreeParameters", "Ground", "Keyframe", "Leaves", "LineDoublet", "LineSource", "LineVortex",
-    "Outcome", "Particles", "Path", "Point", "PointDoublet", "PointSource", "Scene",
-    "SimulationError", "Sphere", "SpiralVortex", "Track", "Trajectory", "Uniform", "Window",
-    "body", "design", "export", "flow", "free", "geometry", "io", "leaf_template", "plot",
-    "report", "scene", "scenes", "sim", "simulate", "solve", "tracks",
+    "RESULTS", "AbstractBody", "AbstractObstacle", "AbstractPrimitive", "AbstractRegion",
+    "AbstractTarget", "Avoid", "Bin", "BodyTrajectory", "Box", "BoxObstacle", "Capture", "Contact",
+    "Cylinder", "CylinderObstacle", "DesignResult", "Disk", "Flow", "FreeParameters", "Ground",
+    "Keyframe", "Leaves", "LineDoublet", "LineSource", "LineVortex", "MeshObstacle", "Outcome",
+    "Particles", "Path", "PlaneObstacle", "Point", "PointDoublet", "PointSource", "Scene",
+    "SimulationError", "Sphere", "SphereObstacle", "SpiralVortex", "Track", "Trajectory",
+    "Uniform", "Window", "body", "design", "export", "flow", "free", "geometry", "io",
+    "leaf_template", "obstacles", "plot", "report", "scene", "scenes", "sim", "simulate", "solve",
+    "tracks",
 ]
 _SUBMODULES = frozenset(__all__) - frozenset(_EXPORTS)
 

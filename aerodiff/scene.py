@@ -11,6 +11,7 @@ from ._checks import as_float_array
 from .body.base import AbstractBody
 from .body.contact import Ground
 from .flow.field import Flow
+from .obstacles import AbstractObstacle
 
 
 class Scene(eqx.Module):
@@ -21,15 +22,19 @@ class Scene(eqx.Module):
         bodies: named body groups, e.g. ``{"leaves": Leaves.random(...), "dust": Particles(...)}``.
         ground: a :class:`~aerodiff.Ground` plane, or None for none.
         gravity: m/s^2, shape (3,); default (0, 0, -9.81).
+        obstacles: named solid obstacles that every body collides with, e.g.
+            ``{"bin": Bin(...), "slide": MeshObstacle(...)}``; default none.
     """
 
     flow: Flow
     bodies: dict[str, AbstractBody]
     ground: Ground | None
     gravity: Float[Array, "3"]
+    obstacles: dict[str, AbstractObstacle]
 
     def __init__(self, flow: Flow, bodies: dict[str, AbstractBody], ground: Ground | None = None,
-                 gravity=(0.0, 0.0, -9.81)):
+                 gravity=(0.0, 0.0, -9.81),
+                 obstacles: dict[str, AbstractObstacle] | None = None):
         if not isinstance(flow, Flow):
             raise TypeError(f"Scene.flow must be an aerodiff.Flow, got {type(flow).__name__}")
         if not isinstance(bodies, dict) or not bodies:
@@ -47,10 +52,22 @@ class Scene(eqx.Module):
                 )
         if ground is not None and not isinstance(ground, Ground):
             raise TypeError(f"Scene.ground must be an aerodiff.Ground or None, got {ground!r}")
+        obstacles = {} if obstacles is None else obstacles
+        if not isinstance(obstacles, dict):
+            raise TypeError("Scene.obstacles must be a dict of named obstacles, e.g. "
+                            f"{{'bin': Bin(...)}}, got {type(obstacles).__name__}")
+        for name, obstacle in obstacles.items():
+            if not isinstance(name, str) or not name.isidentifier() or keyword.iskeyword(name):
+                raise ValueError(f"obstacle names must be Python identifiers, got {name!r}")
+            if not isinstance(obstacle, AbstractObstacle):
+                raise TypeError(
+                    f"Scene.obstacles[{name!r}] must be an obstacle (Bin, BoxObstacle, "
+                    f"SphereObstacle, ...), got {type(obstacle).__name__}")
         self.flow = flow
         self.bodies = dict(bodies)
         self.ground = ground
         self.gravity = as_float_array("Scene.gravity", gravity, (3,))
+        self.obstacles = dict(obstacles)
 
     def __getitem__(self, name: str) -> AbstractBody:
         try:

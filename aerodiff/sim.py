@@ -167,10 +167,11 @@ def _as_one_vector(tree):
 @eqx.filter_jit
 def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint: str):
     traced("simulate")
-    flat_params, rebuild = _as_one_vector((scene.flow, scene.ground, scene.gravity))
+    flat_params, rebuild = _as_one_vector(
+        (scene.flow, scene.ground, scene.gravity, scene.obstacles))
 
     def step(carry):
-        flow, ground, gravity = rebuild(flat_params)
+        flow, ground, gravity, obstacles = rebuild(flat_params)
         # The carry holds each coordinate as its own array: stacked (3, *S) carries make
         # XLA:CPU emit one concatenate loop that recomputes the shared flow terms for every
         # component (measured 7x slower); the bodies' stacks below are sliced away again.
@@ -182,6 +183,9 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
             a = body.accelerations(xs, vs, flow.velocity_terms(xs, t), gravity)
             if ground is not None:
                 a = tuple(p + q for p, q in zip(a, ground.accelerations(xs, vs, h), strict=True))
+            for obstacle in obstacles.values():
+                a = tuple(p + q for p, q in zip(a, obstacle.accelerations(xs, vs, h),
+                                                strict=True))
             v_new = body.velocity_update(xs, vs, a, h)
             new[name] = (tuple(xs[j] + h * v_new[j] for j in range(3)), v_new)
         return i + 1, new
@@ -235,6 +239,9 @@ def stability_rates(scene: Scene) -> StabilityRates:
                                body.stability_rates(relative, flow_gradient))
     if scene.ground is not None:
         rates = rates + _named("ground contact", scene.ground.stability_rates())
+    for name, obstacle in scene.obstacles.items():
+        rates = rates + _named(f"obstacles.{name} contact",
+                               StabilityRates(*obstacle.contact.rates()))
     return rates
 
 

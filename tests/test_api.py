@@ -14,13 +14,15 @@ import types
 import aerodiff as ad
 
 TOP_LEVEL = [
-    'AbstractBody', 'AbstractPrimitive', 'AbstractRegion', 'AbstractTarget', 'Avoid',
-    'BodyTrajectory', 'Box', 'Capture', 'Cylinder', 'DesignResult', 'Disk', 'Flow',
-    'FreeParameters', 'Ground', 'Keyframe', 'Leaves', 'LineDoublet', 'LineSource', 'LineVortex',
-    'Outcome', 'Particles', 'Path', 'Point', 'PointDoublet', 'PointSource', 'RESULTS', 'Scene',
-    'SimulationError', 'Sphere', 'SpiralVortex', 'Track', 'Trajectory', 'Uniform', 'Window',
-    'body', 'design', 'export', 'flow', 'free', 'geometry', 'io', 'leaf_template', 'plot',
-    'report', 'scene', 'scenes', 'sim', 'simulate', 'solve', 'tracks',
+    'AbstractBody', 'AbstractObstacle', 'AbstractPrimitive', 'AbstractRegion', 'AbstractTarget',
+    'Avoid', 'Bin', 'BodyTrajectory', 'Box', 'BoxObstacle', 'Capture', 'Contact', 'Cylinder',
+    'CylinderObstacle', 'DesignResult', 'Disk', 'Flow', 'FreeParameters', 'Ground', 'Keyframe',
+    'Leaves', 'LineDoublet', 'LineSource', 'LineVortex', 'MeshObstacle', 'Outcome', 'Particles',
+    'Path', 'PlaneObstacle', 'Point', 'PointDoublet', 'PointSource', 'RESULTS', 'Scene',
+    'SimulationError', 'Sphere', 'SphereObstacle', 'SpiralVortex', 'Track', 'Trajectory',
+    'Uniform', 'Window', 'body', 'design', 'export', 'flow', 'free', 'geometry', 'io',
+    'leaf_template', 'obstacles', 'plot', 'report', 'scene', 'scenes', 'sim', 'simulate', 'solve',
+    'tracks',
 ]
 
 SIGNATURES = {
@@ -29,14 +31,24 @@ SIGNATURES = {
         " None' = None, margin: 'float' = 0.0, weight: 'float' = 1.0, name: "
         "'str | None' = None)"
     ),
+    'aerodiff.Bin': (
+        "(centre, radius, height, thickness=0.04, floor=None, contact: 'Contact | "
+        "None' = None)"
+    ),
     'aerodiff.Box': '(lo, hi)',
+    'aerodiff.BoxObstacle': "(centre, size, rounding=0.0, contact: 'Contact | None' = None)",
     'aerodiff.Capture': (
         "(bodies: 'str', region: 'AbstractRegion', by: 'float', *, indices: "
         "'Sequence[int] | None' = None, weight: 'float' = 1.0, softness: "
         "'float' = 0.01, entry_penalty: 'float' = 0.0, margin: 'float' = 0.0, "
         "name: 'str | None' = None)"
     ),
+    'aerodiff.Contact': (
+        '(stiffness=200000.0, damping=400.0, friction=0.5, softness=0.0005, '
+        'slip_speed=0.02)'
+    ),
     'aerodiff.Cylinder': '(centre, axis, radius)',
+    'aerodiff.CylinderObstacle': "(centre, axis, radius, contact: 'Contact | None' = None)",
     'aerodiff.Disk': '(centre, normal, radius)',
     'aerodiff.Flow': "(groups: 'dict[str, AbstractPrimitive] | None' = None, /, **named)",
     'aerodiff.Ground': (
@@ -94,11 +106,18 @@ SIGNATURES = {
         "(centre: 'Parameter', strength: 'Parameter', core_radius: 'Parameter' "
         "= 0.05, profile: 'str' = 'compact', window: 'Window | None' = None)"
     ),
+    'aerodiff.MeshObstacle': (
+        "(vertices, faces, thickness=None, closed: 'bool' = False, contact: "
+        "'Contact | None' = None)"
+    ),
+    'aerodiff.PlaneObstacle': "(point, normal=(0.0, 0.0, 1.0), contact: 'Contact | None' = None)",
     'aerodiff.Scene': (
         "(flow: 'Flow', bodies: 'dict[str, AbstractBody]', ground: 'Ground | "
-        "None' = None, gravity=(0.0, 0.0, -9.81))"
+        "None' = None, gravity=(0.0, 0.0, -9.81), obstacles: 'dict[str, "
+        "AbstractObstacle] | None' = None)"
     ),
     'aerodiff.Sphere': '(centre, radius)',
+    'aerodiff.SphereObstacle': "(centre, radius, contact: 'Contact | None' = None)",
     'aerodiff.SpiralVortex': (
         "(centre: 'Parameter', strength: 'Parameter', source_strength: "
         "'Parameter', axis: 'Parameter | None' = None, core_radius: 'Parameter'"

@@ -69,6 +69,9 @@ def to_spec(scene: Scene, targets=(), free=None, settings=None, *, holdout=None,
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"to_spec: scene must be an aerodiff.Scene, got {type(scene).__name__}")
+    if scene.obstacles:
+        raise ValueError(f"to_spec: scene files do not hold obstacles yet (the scene has "
+                         f"{', '.join(sorted(scene.obstacles))}); save the scene without them")
     if isinstance(targets, AbstractTarget):
         targets = [targets]
     targets = list(targets)

@@ -1,0 +1,406 @@
+"""Solid obstacles: shapes that bodies collide with.
+
+Every obstacle is a region (:class:`~aerodiff.geometry.AbstractRegion`) with a signed
+distance (m, negative inside) whose gradient, the outward normal, is finite everywhere: at a
+sphere's centre, on a box's edges, on a mesh's vertices (norms are guarded, see
+``_numerics.safe_norm``). Each carries its :class:`Contact`: every mass point of every body
+feels a smooth penalty acceleration along the normal, with damping, and regularised Coulomb
+friction on its tangential velocity, the law of :class:`~aerodiff.Ground` written for any
+signed distance (:func:`contact_accelerations`). Pose, size and mesh vertices are array
+leaves, so a trajectory is differentiable in them.
+
+How deep a point sinks: a point arriving at speed v stops within about 0.6 v / sqrt(stiffness)
+(m) of the surface (0.6 for the default damping ratio of about 0.45). A thin wall must be
+more than twice that thick, or a fast point that passes its middle is pushed out the far
+side: 10 m/s into a 4 cm wall needs stiffness >= 1e5 1/s^2 (the default is 2e5).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
+
+from ._checks import as_float_array, brief, check_nonzero_vectors, check_positive, is_concrete
+from ._numerics import safe_norm, unit
+from .geometry import AbstractRegion
+
+
+class Contact(eqx.Module):
+    """Penalty contact with friction between mass points and an obstacle (per unit mass).
+
+    Arguments:
+        stiffness: normal stiffness per unit mass in 1/s^2 (a point at rest sinks
+            g / stiffness); default 2e5 (0.05 mm; 10 m/s stops within about 1.3 cm).
+        damping: normal damping rate in 1/s; default 400 (damping ratio about 0.45).
+        friction: Coulomb friction coefficient mu, >= 0; default 0.5.
+        softness: width in m of the smoothed contact onset; default 0.5 mm.
+        slip_speed: speed in m/s below which friction is regularised; default 0.02.
+    """
+
+    stiffness: Float[Array, ""]
+    damping: Float[Array, ""]
+    friction: Float[Array, ""]
+    softness: Float[Array, ""]
+    slip_speed: Float[Array, ""]
+
+    def __init__(self, stiffness=2e5, damping=400.0, friction=0.5, softness=5e-4,
+                 slip_speed=0.02):
+        self.stiffness = as_float_array("Contact.stiffness", stiffness, ())
+        self.damping = as_float_array("Contact.damping", damping, ())
+        self.friction = as_float_array("Contact.friction", friction, ())
+        self.softness = as_float_array("Contact.softness", softness, ())
+        self.slip_speed = as_float_array("Contact.slip_speed", slip_speed, ())
+        check_positive("Contact.stiffness", self.stiffness)
+        check_positive("Contact.damping", self.damping, allow_zero=True)
+        check_positive("Contact.friction", self.friction, allow_zero=True)
+        check_positive("Contact.softness", self.softness)
+        check_positive("Contact.slip_speed", self.slip_speed)
+
+    def rates(self) -> tuple[float, float]:
+        """(omega^2 in 1/s^2, damping in 1/s) for the simulator's stability check."""
+        return float(self.stiffness), float(self.damping)
+
+
+def contact_accelerations(contact: Contact, distance, gradient, v, h) -> Array:
+    """Contact acceleration (m/s^2, shape (..., 3)) of points at signed ``distance`` (...,)
+    with the distance's ``gradient`` (..., 3) and velocity ``v`` (..., 3), for a step of
+    ``h`` s.
+
+    As :meth:`Ground.accelerations`: the penetration is a softplus of width ``softness``
+    (no kink at contact), the normal acceleration stiffness x penetration minus damping,
+    never pulling inward; friction is regularised below ``slip_speed`` and its rate capped
+    so that it stops a sliding point within a step but never reverses it.
+    """
+    w = contact.softness
+    depth_over_w = -distance / w
+    penetration = w * jax.nn.softplus(depth_over_w)
+    touching = jax.nn.sigmoid(depth_over_w)
+    n = _direction(gradient)
+    vn = jnp.sum(v * n, -1)
+    normal = jnp.maximum(contact.stiffness * penetration - contact.damping * touching * vn, 0.0)
+    vt = v - vn[..., None] * n
+    slip2 = jnp.sum(vt * vt, -1) + contact.slip_speed**2
+    rate = contact.friction * normal * jax.lax.rsqrt(slip2)
+    rate = rate / (1.0 + rate * h)
+    return normal[..., None] * n - rate[..., None] * vt
+
+
+def _direction(g):
+    """``g`` (..., 3) normalised, zero where it vanishes. Not ``unit``: its floor's
+    derivative overflows float32 at a zero vector, and the contact's derivatives at a
+    sphere's centre would be NaN."""
+    return g / jnp.maximum(safe_norm(g, keepdims=True), 1e-6)
+
+
+class AbstractObstacle(AbstractRegion):
+    """A solid shape with a contact law; subclasses give the distance of one point."""
+
+    contact: eqx.AbstractVar[Contact]
+
+    def _distance(self, x: Float[Array, "3"]) -> Float[Array, ""]:
+        """Signed distance of one point (3,), m."""
+        raise NotImplementedError
+
+    def signed_distance(self, x: Float[ArrayLike, "... 3"]) -> Float[Array, "..."]:
+        """Distance to the surface in m, negative inside; ``x`` has shape (..., 3)."""
+        return jnp.vectorize(self._distance, signature="(3)->()")(jnp.asarray(x))
+
+    def distance_and_gradient(self, x: Float[ArrayLike, "... 3"]
+                              ) -> tuple[Float[Array, "..."], Float[Array, "... 3"]]:
+        """The signed distance (...,) m and its gradient (..., 3), finite everywhere."""
+        return jnp.vectorize(jax.value_and_grad(self._distance),
+                             signature="(3)->(),(3)")(jnp.asarray(x))
+
+    def outward_normal(self, x: Float[ArrayLike, "... 3"]) -> Float[Array, "... 3"]:
+        """The outward unit normal (the distance's gradient, normalised), shape (..., 3);
+        zero where the gradient vanishes (a sphere's centre)."""
+        return _direction(self.distance_and_gradient(x)[1])
+
+    def accelerations(self, x, v, h) -> tuple[Array, Array, Array]:
+        """Contact acceleration (m/s^2) of points given as components x, v (3-tuples of
+        arrays of shape S), for a step of h s."""
+        xs, vs = jnp.stack(x, -1), jnp.stack(v, -1)
+        d, g = self.distance_and_gradient(xs)
+        a = contact_accelerations(self.contact, d, g, vs, h)
+        return a[..., 0], a[..., 1], a[..., 2]
+
+
+def _contact(owner: str, contact) -> Contact:
+    if contact is None:
+        return Contact()
+    if not isinstance(contact, Contact):
+        raise TypeError(f"{owner}.contact must be an aerodiff.Contact, got {contact!r}")
+    return contact
+
+
+def _box_distance(q, rounding: ArrayLike = 0.0):
+    """Signed distance from the offsets q = |x - centre| - half (any length) of a box."""
+    return safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, -1), 0.0) - rounding
+
+
+class PlaneObstacle(AbstractObstacle):
+    """The half-space below the plane through ``point`` (3,) m with outward ``normal`` (3,)
+    (normalised; the side it points to is free). The ground z = h is
+    ``PlaneObstacle([0, 0, h], [0, 0, 1])``."""
+
+    point: Float[Array, "3"]
+    normal: Float[Array, "3"]
+    contact: Contact
+
+    def __init__(self, point, normal=(0.0, 0.0, 1.0), contact: Contact | None = None):
+        self.point = as_float_array("PlaneObstacle.point", point, (3,))
+        normal = as_float_array("PlaneObstacle.normal", normal, (3,))
+        check_nonzero_vectors("PlaneObstacle.normal", normal)
+        self.normal = unit(normal)
+        self.contact = _contact("PlaneObstacle", contact)
+
+    def _distance(self, x):
+        return jnp.sum((x - self.point) * unit(self.normal))
+
+
+class SphereObstacle(AbstractObstacle):
+    """A solid ball of ``radius`` (m) around ``centre`` (3,) m."""
+
+    centre: Float[Array, "3"]
+    radius: Float[Array, ""]
+    contact: Contact
+
+    def __init__(self, centre, radius, contact: Contact | None = None):
+        self.centre = as_float_array("SphereObstacle.centre", centre, (3,))
+        self.radius = as_float_array("SphereObstacle.radius", radius, ())
+        check_positive("SphereObstacle.radius", self.radius)
+        self.contact = _contact("SphereObstacle", contact)
+
+    def _distance(self, x):
+        return safe_norm(x - self.centre) - self.radius
+
+
+class BoxObstacle(AbstractObstacle):
+    """An axis-aligned solid box around ``centre`` (3,) m with full edge lengths ``size``
+    (3,) m, its edges and corners rounded with radius ``rounding`` m (0 for sharp ones,
+    at most half the smallest size)."""
+
+    centre: Float[Array, "3"]
+    size: Float[Array, "3"]
+    rounding: Float[Array, ""]
+    contact: Contact
+
+    def __init__(self, centre, size, rounding=0.0, contact: Contact | None = None):
+        self.centre = as_float_array("BoxObstacle.centre", centre, (3,))
+        self.size = as_float_array("BoxObstacle.size", size, (3,))
+        self.rounding = as_float_array("BoxObstacle.rounding", rounding, ())
+        check_positive("BoxObstacle.size", self.size)
+        check_positive("BoxObstacle.rounding", self.rounding, allow_zero=True)
+        if is_concrete((self.size, self.rounding)) and \
+                float(self.rounding) > 0.5 * float(jnp.min(self.size)):
+            raise ValueError(f"BoxObstacle.rounding must be at most half the smallest size "
+                             f"({0.5 * float(jnp.min(self.size)):.4g} m), got "
+                             f"{float(self.rounding):.4g}")
+        self.contact = _contact("BoxObstacle", contact)
+
+    def _distance(self, x):
+        q = jnp.abs(x - self.centre) - (0.5 * self.size - self.rounding)
+        return _box_distance(q, self.rounding)
+
+
+class CylinderObstacle(AbstractObstacle):
+    """A solid capped cylinder of ``radius`` (m) around the segment from ``centre`` (3,) m
+    to ``centre + axis`` (``axis`` (3,) m gives direction and length), with flat caps."""
+
+    centre: Float[Array, "3"]
+    axis: Float[Array, "3"]
+    radius: Float[Array, ""]
+    contact: Contact
+
+    def __init__(self, centre, axis, radius, contact: Contact | None = None):
+        self.centre = as_float_array("CylinderObstacle.centre", centre, (3,))
+        self.axis = as_float_array("CylinderObstacle.axis", axis, (3,))
+        self.radius = as_float_array("CylinderObstacle.radius", radius, ())
+        check_nonzero_vectors("CylinderObstacle.axis", self.axis)
+        check_positive("CylinderObstacle.radius", self.radius)
+        self.contact = _contact("CylinderObstacle", contact)
+
+    def _distance(self, x):
+        length = safe_norm(self.axis)
+        a = self.axis / length
+        d = x - self.centre
+        s = jnp.sum(d * a)
+        q = jnp.stack([safe_norm(d - s * a) - self.radius, jnp.abs(s - 0.5 * length)
+                       - 0.5 * length])
+        return _box_distance(q)
+
+
+class Bin(AbstractObstacle):
+    """An open-top round bin standing upright: a cylindrical wall and a floor.
+
+    Arguments:
+        centre: the centre of the floor's underside, (3,) m.
+        radius: the inner radius of the wall (the mouth's), m.
+        height: from the floor's underside to the rim, m.
+        thickness: of the wall, m (outward from ``radius``); default 4 cm (see the module
+            docstring: more than twice the deepest a point sinks).
+        floor: thickness of the floor, m; default ``thickness``.
+        contact: the :class:`Contact`; default ``Contact()``.
+
+    The mouth is open: a point above the floor and inside ``radius`` is outside the solid.
+    """
+
+    centre: Float[Array, "3"]
+    radius: Float[Array, ""]
+    height: Float[Array, ""]
+    thickness: Float[Array, ""]
+    floor: Float[Array, ""]
+    contact: Contact
+
+    def __init__(self, centre, radius, height, thickness=0.04, floor=None,
+                 contact: Contact | None = None):
+        self.centre = as_float_array("Bin.centre", centre, (3,))
+        self.radius = as_float_array("Bin.radius", radius, ())
+        self.height = as_float_array("Bin.height", height, ())
+        self.thickness = as_float_array("Bin.thickness", thickness, ())
+        self.floor = as_float_array("Bin.floor", thickness if floor is None else floor, ())
+        for name in ("radius", "height", "thickness", "floor"):
+            check_positive(f"Bin.{name}", getattr(self, name))
+        if is_concrete((self.floor, self.height)) and float(self.floor) >= float(self.height):
+            raise ValueError(f"Bin.floor ({float(self.floor):.4g} m) must be less than "
+                             f"Bin.height ({float(self.height):.4g} m)")
+        self.contact = _contact("Bin", contact)
+
+    def _distance(self, x):
+        d = x - self.centre
+        rho = safe_norm(d[:2])
+        outer = self.radius + self.thickness
+        # each part is a rectangle in the (rho, z) half-plane; the union is their minimum
+        wall = jnp.stack([jnp.abs(rho - self.radius - 0.5 * self.thickness)
+                          - 0.5 * self.thickness,
+                          jnp.abs(d[2] - 0.5 * self.height) - 0.5 * self.height])
+        floor = jnp.stack([rho - outer, jnp.abs(d[2] - 0.5 * self.floor) - 0.5 * self.floor])
+        return jnp.minimum(_box_distance(wall), _box_distance(floor))
+
+
+def _dot2(v):
+    return jnp.sum(v * v, -1)
+
+
+def _triangle_distance2(p, a, b, c):
+    """Squared distances (F,) from the point p (3,) to triangles a, b, c (F, 3) each.
+
+    Inside a triangle's prism the distance is to its plane, else to the nearest edge
+    (Quilez's formulation: every branch is finite, so ``jnp.where`` differentiates safely).
+    """
+    p = p[None, :]
+    ba, pa, cb, pb, ac, pc = b - a, p - a, c - b, p - b, a - c, p - c
+    nor = jnp.cross(ba, ac)
+
+    def edge(e, q):
+        t = jnp.clip(jnp.sum(e * q, -1) / _dot2(e), 0.0, 1.0)
+        return _dot2(e * t[:, None] - q)
+
+    inside = (jnp.sign(jnp.sum(jnp.cross(ba, nor) * pa, -1))
+              + jnp.sign(jnp.sum(jnp.cross(cb, nor) * pb, -1))
+              + jnp.sign(jnp.sum(jnp.cross(ac, nor) * pc, -1))) >= 2.0
+    to_edges = jnp.minimum(jnp.minimum(edge(ba, pa), edge(cb, pb)), edge(ac, pc))
+    to_plane = jnp.sum(nor * pa, -1) ** 2 / _dot2(nor)
+    return jnp.where(inside, to_plane, to_edges)
+
+
+def _winding_number(p, a, b, c):
+    """The generalised winding number of triangles a, b, c (F, 3) around p (3,): +-1 inside
+    a closed mesh, 0 outside (van Oosterom and Strackee's solid angle per triangle)."""
+    a, b, c = a - p[None, :], b - p[None, :], c - p[None, :]
+    la, lb, lc = safe_norm(a), safe_norm(b), safe_norm(c)
+    num = jnp.sum(a * jnp.cross(b, c), -1)
+    den = (la * lb * lc + jnp.sum(a * b, -1) * lc + jnp.sum(b * c, -1) * la
+           + jnp.sum(c * a, -1) * lb)
+    return jnp.sum(2.0 * jnp.arctan2(num, den)) / (4.0 * jnp.pi)
+
+
+class MeshObstacle(AbstractObstacle):
+    """A triangle mesh: an open one (a slide) as a two-sided sheet of ``thickness``, a
+    closed one as the solid it bounds.
+
+    Arguments:
+        vertices: (V, 3) m.
+        faces: (F, 3) vertex indices (integers, static: the topology is fixed).
+        thickness: m; an open mesh's solid is every point within ``thickness / 2`` of a
+            triangle (default 4 cm, see the module docstring); a closed mesh's surface is
+            pushed out by ``thickness / 2`` (default 0 for ``closed=True``).
+        closed: whether the faces bound a volume (every edge shared by two faces): then
+            the distance is negative inside, by the winding number.
+        contact: the :class:`Contact`; default ``Contact()``.
+    """
+
+    vertices: Float[Array, "V 3"]
+    faces: tuple[tuple[int, int, int], ...] = eqx.field(static=True)
+    thickness: Float[Array, ""]
+    contact: Contact
+    closed: bool = eqx.field(static=True)
+
+    def __init__(self, vertices, faces, thickness=None, closed: bool = False,
+                 contact: Contact | None = None):
+        self.vertices = as_float_array("MeshObstacle.vertices", vertices, ("V", 3))
+        n_vertices = self.vertices.shape[0]
+        f = np.asarray(faces)
+        if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0:
+            raise ValueError(f"MeshObstacle.faces must have shape (F, 3) with F >= 1, got "
+                             f"{tuple(f.shape)}")
+        if not np.issubdtype(f.dtype, np.integer):
+            raise TypeError(f"MeshObstacle.faces must be integers, got {f.dtype}")
+        if f.min() < 0 or f.max() >= n_vertices:
+            raise ValueError(f"MeshObstacle.faces must index the {n_vertices} vertices "
+                             f"(0 to {n_vertices - 1}), got {brief(f)}")
+        if not isinstance(closed, bool):
+            raise TypeError(f"MeshObstacle.closed must be True or False, got {closed!r}")
+        self.faces = tuple((int(i), int(j), int(k)) for i, j, k in f)
+        self.closed = closed
+        if thickness is None:
+            thickness = 0.0 if closed else 0.04
+        self.thickness = as_float_array("MeshObstacle.thickness", thickness, ())
+        check_positive("MeshObstacle.thickness", self.thickness, allow_zero=closed)
+        if is_concrete(self.vertices):
+            v = np.asarray(self.vertices)
+            area2 = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
+                                   axis=-1)
+            scale2 = max(float(np.ptp(v, axis=0).max()) ** 2, 1e-30)
+            if np.any(area2 <= 1e-12 * scale2):
+                k = int(np.argmax(area2 <= 1e-12 * scale2))
+                raise ValueError(f"MeshObstacle.faces[{k}] is a degenerate triangle "
+                                 f"(vertices {list(f[k])} are collinear or repeated)")
+        if closed:
+            edges: dict[tuple[int, int], int] = {}
+            for tri in self.faces:
+                for i, j in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):
+                    key = (min(i, j), max(i, j))
+                    edges[key] = edges.get(key, 0) + 1
+            bad = [e for e, count in edges.items() if count != 2]
+            if bad:
+                raise ValueError(f"MeshObstacle(closed=True): the faces do not bound a volume: "
+                                 f"edge {bad[0]} belongs to {edges[bad[0]]} faces, not 2 "
+                                 f"({len(bad)} such edges); pass closed=False for an open "
+                                 "sheet")
+        self.contact = _contact("MeshObstacle", contact)
+
+    def _distance(self, x):
+        f = np.asarray(self.faces)
+        a, b, c = self.vertices[f[:, 0]], self.vertices[f[:, 1]], self.vertices[f[:, 2]]
+        d2 = jnp.min(_triangle_distance2(x, a, b, c))
+        # the guarded root: its gradient is finite (zero) on the mid-surface itself
+        dist = _safe_sqrt(d2)
+        if self.closed:
+            # the sign only: it is piecewise constant, and its derivative is not wanted
+            w = jax.lax.stop_gradient(_winding_number(x, a, b, c))
+            dist = jnp.where(jnp.abs(w) > 0.5, -dist, dist)
+        return dist - 0.5 * self.thickness
+
+
+def _safe_sqrt(x):
+    pos = x > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
+
+
+OBSTACLE_KINDS = {"plane": PlaneObstacle, "sphere": SphereObstacle, "box": BoxObstacle,
+                  "cylinder": CylinderObstacle, "bin": Bin, "mesh": MeshObstacle}
+"""The obstacle classes by the kind a scene file names them."""

@@ -1,0 +1,380 @@
+"""Solid obstacles: signed distances against closed forms, gradients finite everywhere and
+against float64 central differences, bodies resting on them, and nothing passing through.
+
+At rest on a surface a point sits where k w softplus(-d / w) = g (stiffness k per unit mass,
+softness w), at d = -w ln(e^{g/(k w)} - 1), as on the ground. A crossing is a mass point that
+changes side of a wall's mid-surface between two saved steps while within the wall's extent.
+"""
+
+import equinox as eqx
+import jax
+import jax.flatten_util
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import aerodiff as ad
+from aerodiff.obstacles import (
+    Bin,
+    BoxObstacle,
+    Contact,
+    CylinderObstacle,
+    MeshObstacle,
+    PlaneObstacle,
+    SphereObstacle,
+)
+from aerodiff.scenes import stable_substeps
+
+G = 9.81
+CONTACT = Contact()
+K, W = float(CONTACT.stiffness), float(CONTACT.softness)
+D_REST = -W * np.log(np.expm1(G / (K * W)))  # > 0: the softplus onset holds a point above
+
+# the open-top bin: floor underside at the origin, inner radius 0.5 m, 0.6 m high
+BIN = Bin([0.0, 0.0, 0.0], radius=0.5, height=0.6, thickness=0.04)
+R_MID = 0.5 + 0.02  # the wall's mid-surface
+# an open pyramid (no base): apex (0, 0, 0.3) over the square [-0.5, 0.5]^2 at z = 0
+PYRAMID_V = np.array([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, 0.5, 0.0],
+                      [0.0, 0.0, 0.3]])
+PYRAMID_F = [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]]
+TETRA_V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+TETRA_F = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]
+
+
+def _sd(obstacle, points):
+    return np.asarray(obstacle.signed_distance(jnp.asarray(points, jnp.float32)), np.float64)
+
+
+# ---------------------------------------------------------------- signed distances
+
+
+def test_plane_sphere_box_cylinder_distances_match_closed_forms():
+    plane = PlaneObstacle([0.0, 0.0, 1.0], [0.0, 0.0, 2.0])
+    np.testing.assert_allclose(_sd(plane, [[3.0, -2.0, 1.5], [0.0, 0.0, 0.0]]), [0.5, -1.0])
+    sphere = SphereObstacle([1.0, 0.0, 0.0], 0.5)
+    np.testing.assert_allclose(_sd(sphere, [[1.0, 0.0, 2.0], [1.0, 0.0, 0.0]]), [1.5, -0.5])
+    box = BoxObstacle([0.0, 0.0, 0.0], [2.0, 4.0, 6.0], rounding=0.2)
+    pts = [[2.0, 0.0, 0.0],  # off a face
+           [2.0, 3.0, 0.0],  # off an edge: the rounded edge's centre line is at (0.8, 1.8)
+           [2.0, 3.0, 4.0],  # off a corner
+           [0.0, 0.0, 0.0], [0.9, 0.0, 0.0]]  # inside
+    want = [1.0, np.hypot(1.2, 1.2) - 0.2, np.sqrt(3 * 1.2**2) - 0.2, -1.0, -0.1]
+    np.testing.assert_allclose(_sd(box, pts), want, rtol=1e-6, atol=1e-6)
+    cyl = CylinderObstacle([0.0, 0.0, 0.0], [0.0, 0.0, 2.0], 1.0)
+    pts = [[3.0, 0.0, 1.0], [0.0, 0.0, 3.0], [0.0, 0.0, 0.5], [4.0, 0.0, 6.0], [0.0, 0.9, 1.0]]
+    np.testing.assert_allclose(_sd(cyl, pts), [2.0, 1.0, -0.5, 5.0, -0.1], rtol=1e-6,
+                               atol=1e-6)
+
+
+def test_bin_distances_inside_outside_in_the_wall_and_at_the_mouth():
+    pts = [[0.2, 0.0, 0.3],  # in the cavity: 0.3 to the wall, 0.26 above the floor
+           [0.3, 0.0, 0.3],  # 0.2 from the wall's inner face
+           [0.51, 0.0, 0.3],  # in the wall, 0.01 from the inner face
+           [0.0, 0.8, 0.3],  # outside, 0.26 from the outer face
+           [0.0, 0.0, 0.02],  # in the floor, at its middle
+           [0.0, -0.3, -0.1],  # under the floor
+           [0.0, 0.0, 0.9],  # above the open mouth: 0.3 to the rim's edge line
+           [0.0, 0.52, 0.7],  # above the rim
+           [0.4, 0.0, 0.6]]  # in the mouth's plane, 0.1 from the rim's inner edge
+    want = [0.26, 0.2, -0.01, 0.26, -0.02, 0.1, np.hypot(0.5, 0.3), 0.1, 0.1]
+    np.testing.assert_allclose(_sd(BIN, pts), want, rtol=1e-5, atol=1e-6)
+    assert BIN.contains(jnp.array([0.52, 0.0, 0.3])) and not BIN.contains(
+        jnp.array([0.0, 0.0, 0.3]))
+
+
+def test_open_mesh_distance_to_a_triangles_face_edge_and_vertex():
+    mesh = MeshObstacle([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [[0, 1, 2]],
+                        thickness=0.1)
+    pts = [[0.2, 0.3, -0.7],  # over the face
+           [0.5, -0.4, 0.3],  # beside the edge (0,0)-(1,0)
+           [2.0, 2.0, 0.0],  # beside the hypotenuse
+           [-0.3, -0.4, 0.0],  # nearest the vertex (0, 0, 0)
+           [0.2, 0.2, 0.02]]  # inside the sheet
+    want = np.array([0.7, 0.5, 3 / np.sqrt(2), 0.5, 0.02]) - 0.05
+    np.testing.assert_allclose(_sd(mesh, pts), want, rtol=1e-5, atol=1e-6)
+
+
+def test_closed_mesh_is_signed_by_its_winding_number_either_orientation():
+    pts = [[0.1, 0.1, 0.1], [1.0, 1.0, 1.0], [-1.0, 0.1, 0.1], [0.2, 0.2, -0.3]]
+    want = [-0.1, 2 / np.sqrt(3), 1.0, 0.3]
+    for faces in (TETRA_F, [f[::-1] for f in TETRA_F]):
+        tetra = MeshObstacle(TETRA_V, faces, closed=True)
+        np.testing.assert_allclose(_sd(tetra, pts), want, rtol=1e-5, atol=1e-6)
+
+
+# ---------------------------------------------------------------- gradients
+
+
+def _shapes():
+    """Each shape (float64) with points where norms vanish or branches meet."""
+    return {
+        "plane": (PlaneObstacle([0.0, 0.0, 0.1], [0.3, 0.0, 1.0]), [[0.0, 0.0, 0.1]]),
+        "sphere": (SphereObstacle([0.1, 0.2, 0.3], 0.5), [[0.1, 0.2, 0.3]]),
+        "box": (BoxObstacle([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 0.1),
+                [[0.0, 0.0, 0.0], [0.4, 0.4, 0.4], [0.5, 0.5, 0.5], [0.5, 0.0, 0.0]]),
+        "sharp box": (BoxObstacle([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]),
+                      [[0.5, 0.5, 0.5], [0.0, 0.0, 0.0], [0.5, 0.5, 0.0]]),
+        "cylinder": (CylinderObstacle([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.5),
+                     [[0.0, 0.0, 0.0], [0.0, 0.0, 0.5], [0.5, 0.0, 1.0]]),
+        "bin": (Bin([0.0, 0.0, 0.0], 0.5, 0.6, 0.04),
+                [[0.0, 0.0, 0.0], [0.0, 0.0, 0.3], [0.5, 0.0, 0.6], [0.54, 0.0, 0.0],
+                 [0.0, 0.0, 0.02]]),
+        "mesh": (MeshObstacle(PYRAMID_V, PYRAMID_F, thickness=0.04),
+                 [[0.0, 0.0, 0.3], [0.5, 0.5, 0.0], [0.25, 0.25, 0.15], [0.0, 0.2, 0.18]]),
+        "closed mesh": (MeshObstacle(TETRA_V, TETRA_F, closed=True),
+                        [[0.0, 0.0, 0.0], [0.25, 0.25, 0.25], [0.5, 0.0, 0.5]]),
+    }
+
+
+def _geometry(shape):
+    """(the shape's geometric array leaves, the rest): the contact's leaves are not varied."""
+    params, static = eqx.partition(shape, eqx.is_inexact_array)
+    return eqx.tree_at(lambda s: s.contact, params, None), static
+
+
+@eqx.filter_jit
+def _derivatives(shape, pts, eps):
+    """At ``pts`` (P, 3): the distance's gradient in the points (P, 3) and its Jacobian in
+    the shape's geometry (P, n), and their central differences with step ``eps``, each
+    traced once (vmapped over the steps: compiling is most of this test's time)."""
+    params, static = _geometry(shape)
+    flat, unravel = jax.flatten_util.ravel_pytree(params)
+
+    def sd(f, x):
+        return eqx.combine(unravel(f), static).signed_distance(x)
+
+    def central(f, steps):
+        diff = jax.vmap(f)(jnp.concatenate([steps, -steps]))
+        return (diff[: steps.shape[0]] - diff[steps.shape[0]:]) / (2 * eps)
+
+    fd_x = central(lambda e: shape.signed_distance(pts + e[None, :]),
+                   eps * jnp.eye(3, dtype=pts.dtype)).T
+    fd_p = central(lambda d: sd(flat + d, pts), eps * jnp.eye(flat.shape[0], dtype=flat.dtype))
+    return shape.distance_and_gradient(pts)[1], fd_x, jax.jacrev(sd)(flat, pts), fd_p.T
+
+
+def test_gradients_are_finite_everywhere_and_match_central_differences(x64):
+    rng = np.random.default_rng(0)
+    for name, (shape, special) in _shapes().items():
+        n = len(special)
+        pts = np.concatenate([special, rng.uniform(-0.8, 0.8, (6, 3)) + [0.0, 0.0, 0.3]])
+        g, fd_x, gp, fd_p = _derivatives(shape, jnp.asarray(pts, jnp.float64), 1e-6)
+        # where norms vanish or branches meet: finite; elsewhere: the central differences
+        assert np.all(np.isfinite(np.asarray(g))) and np.all(np.isfinite(np.asarray(gp))), name
+        np.testing.assert_allclose(np.asarray(g)[n:], np.asarray(fd_x)[n:], atol=1e-6,
+                                   err_msg=name)
+        np.testing.assert_allclose(np.asarray(gp)[n:], np.asarray(fd_p)[n:], atol=1e-5,
+                                   err_msg=name)
+
+
+def test_contact_is_finite_at_a_spheres_centre():
+    sphere = SphereObstacle([0.0, 0.0, 0.0], 0.5)
+    a = jax.jacobian(lambda x: jnp.stack(sphere.accelerations(
+        tuple(x[:, None]), (jnp.ones(1),) * 3, 1e-3)))(jnp.zeros(3))
+    assert np.all(np.isfinite(np.asarray(a)))
+
+
+def test_normal_points_outward():
+    box = BoxObstacle([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 0.1)
+    n = np.asarray(box.outward_normal(jnp.array([[0.0, 0.0, 2.0], [2.0, 0.0, 0.0]])))
+    np.testing.assert_allclose(n, [[0, 0, 1], [1, 0, 0]], atol=1e-6)
+    wall = np.asarray(BIN.outward_normal(jnp.array([[0.3, 0.0, 0.3], [0.9, 0.0, 0.3]])))
+    np.testing.assert_allclose(wall, [[-1, 0, 0], [1, 0, 0]], atol=1e-6)
+
+
+# ---------------------------------------------------------------- bodies at rest
+
+
+@pytest.fixture(scope="module")
+def resting():
+    """Particles dropped 1 cm onto a box's top and a sphere's top, for 1 s."""
+    box = BoxObstacle([0.0, 0.0, 0.5], [0.4, 0.4, 1.0], rounding=0.02)
+    ball = SphereObstacle([2.0, 0.0, 0.5], 0.5)
+    x0 = np.array([[0.0, 0.0, 1.01], [0.1, -0.1, 1.01], [2.0, 0.0, 1.01]])
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles(x0, drag=0.0)}, obstacles={"box": box, "ball": ball})
+    dt = 0.01
+    traj = ad.simulate(scene, 1.0, dt, substeps=stable_substeps(scene, dt))
+    return scene, np.asarray(traj["p"].positions[-1], np.float64), np.asarray(
+        traj["p"].velocities[-1], np.float64)
+
+
+def test_particles_rest_on_a_box_top_and_a_sphere(resting):
+    _, x, v = resting
+    np.testing.assert_allclose(x[:, 2], 1.0 + D_REST, atol=2e-5)
+    np.testing.assert_allclose(x[:, :2], [[0, 0], [0.1, -0.1], [2.0, 0.0]], atol=1e-6)
+    assert np.max(np.abs(v)) < 1e-3
+
+
+def test_a_resting_particle_moves_with_the_obstacle():
+    box = BoxObstacle([0.0, 0.0, 0.5], [0.4, 0.4, 1.0])
+    x0 = jnp.array([[0.0, 0.0, 1.0 + D_REST]])
+
+    def height(z):
+        moved = BoxObstacle(jnp.stack([0.0, 0.0, z]), box.size)
+        scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                         {"p": ad.Particles(x0, drag=0.0)}, obstacles={"box": moved})
+        return ad.simulate(scene, 0.5, 0.01, substeps=5)["p"].positions[-1, 0, 2]
+
+    # a slow sag onto the new top: the derivative of the height is the box's, 1
+    np.testing.assert_allclose(float(jax.grad(height)(jnp.float32(0.5))), 1.0, atol=0.02)
+
+
+def test_a_leaf_rests_on_a_box():
+    box = BoxObstacle([0.0, 0.0, 0.25], [0.5, 0.5, 0.5], rounding=0.01)
+    leaves = ad.Leaves.random(2, jax.random.key(0), ad.Box([-0.1, -0.1, 0.52], [0.1, 0.1, 0.53]),
+                              flat=True)
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])), {"leaves": leaves},
+                     obstacles={"box": box})
+    dt = 0.01
+    traj = ad.simulate(scene, 2.0, dt, substeps=stable_substeps(scene, dt))
+    x = np.asarray(traj["leaves"].positions[-1], np.float64)
+    v = np.asarray(traj["leaves"].velocities[-1], np.float64)
+    # every vertex on the top (a domed leaf's centre a little above it), none through
+    assert np.all(x[..., 2] > 0.5) and np.all(x[..., 2] < 0.5 + 0.01)
+    assert np.max(np.abs(v)) < 0.01
+
+
+# ---------------------------------------------------------------- nothing passes through
+
+
+def _fire(rng, n, targets, normals, speeds, spread):
+    """n particles aimed at points ``targets`` (cycled) along -normal (head-on) or tilted by
+    up to ``spread`` rad (grazing), starting 0.1 m before them along the path, at the given
+    speeds (cycled)."""
+    t = np.asarray(targets, float)[np.arange(n) % len(targets)]
+    nrm = np.asarray(normals, float)[np.arange(n) % len(normals)]
+    tilt = rng.normal(size=(n, 3))
+    tilt -= np.sum(tilt * nrm, -1, keepdims=True) * nrm
+    tilt /= np.linalg.norm(tilt, axis=-1, keepdims=True)
+    angle = rng.uniform(0.0, spread, n)
+    angle[: n // 4] = 0.0  # a quarter head-on
+    d = -np.cos(angle)[:, None] * nrm + np.sin(angle)[:, None] * tilt
+    speed = np.asarray(speeds, float)[np.arange(n) % len(speeds)]
+    return t - 0.1 * d, speed[:, None] * d
+
+
+def _simulate_fired(obstacle, x0, v0, t1=0.15, dt=0.002):
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles(x0, v0, drag=0.0)}, obstacles={"it": obstacle})
+    substeps = stable_substeps(scene, dt)
+    traj = ad.simulate(scene, t1, dt, substeps=substeps)  # a frame every step
+    return np.asarray(traj["p"].positions, np.float64)
+
+
+SPEEDS = (1.0, 3.0, 10.0)
+
+
+def test_nothing_passes_through_a_bin_wall_or_floor_from_either_side():
+    rng = np.random.default_rng(1)
+    th = rng.uniform(0, 2 * np.pi, 64)
+    z = rng.uniform(0.1, 0.5, 64)
+    radial = np.stack([np.cos(th), np.sin(th), 0 * th], -1)
+    inner = np.stack([0.5 * np.cos(th), 0.5 * np.sin(th), z], -1)
+    outer = np.stack([0.54 * np.cos(th), 0.54 * np.sin(th), z], -1)
+    floor_top = np.stack([0.3 * np.cos(th), 0.3 * np.sin(th), 0.04 + 0 * th], -1)
+    floor_under = floor_top * [1, 1, 0]
+    up = np.array([[0.0, 0.0, 1.0]])
+    shots = [_fire(rng, 128, inner, -radial, SPEEDS, 1.3),  # from inside at the wall
+             _fire(rng, 128, outer, radial, SPEEDS, 1.3),  # from outside
+             _fire(rng, 64, floor_top, up, SPEEDS, 1.3),  # down onto the floor
+             _fire(rng, 64, floor_under, -up, SPEEDS, 1.3)]  # up at its underside
+    x0 = np.concatenate([s[0] for s in shots])
+    v0 = np.concatenate([s[1] for s in shots])
+    x = _simulate_fired(BIN, x0, v0)
+    rho, height = np.hypot(x[..., 0], x[..., 1]), x[..., 2]
+    side = rho < R_MID
+    within = (height > 0.0) & (height < 0.6)
+    wall_crossings = np.any((side[1:] != side[:-1]) & within[1:] & within[:-1], axis=0)
+    below = height < 0.02  # the floor's mid-plane
+    under = rho < 0.5
+    floor_crossings = np.any((below[1:] != below[:-1]) & under[1:] & under[:-1], axis=0)
+    assert x0.shape[0] == 384
+    assert int(np.sum(wall_crossings | floor_crossings)) == 0
+    # and they did reach it: most were turned back (a particle's speed along the normal)
+    assert np.mean(np.any(BIN.signed_distance(x.astype(np.float32)) < 0.0, 0)) > 0.9
+
+
+def test_nothing_passes_through_an_open_meshs_faces_edges_and_corners():
+    mesh = MeshObstacle(PYRAMID_V, PYRAMID_F, thickness=0.04)
+    apex, corners = PYRAMID_V[4], PYRAMID_V[:4]
+    ridges = 0.5 * (corners + apex)  # the middles of the sloping edges
+    rims = 0.5 * (corners + np.roll(corners, -1, 0))  # the middles of the open base's edges
+    faces = (corners + np.roll(corners, -1, 0) + apex) / 3
+    targets = np.concatenate([apex[None], corners, ridges, rims, faces])
+    normals = np.asarray(mesh.outward_normal(jnp.asarray(targets + [0, 0, 1e-3],
+                                                         jnp.float32)), float)
+    normals[5:9] = ridges - [0.0, 0.0, -0.3]  # ridges from outside, away from the axis
+    normals[5:9] /= np.linalg.norm(normals[5:9], axis=-1, keepdims=True)
+    rng = np.random.default_rng(2)
+    out = _fire(rng, 192, targets, normals, SPEEDS, 1.3)  # from above / outside
+    inn = _fire(rng, 192, targets, -normals, SPEEDS, 1.3)  # from below / inside
+    x0, v0 = np.concatenate([out[0], inn[0]]), np.concatenate([out[1], inn[1]])
+    x = _simulate_fired(mesh, x0, v0)
+    surface = 0.3 * (1.0 - 2.0 * np.maximum(np.abs(x[..., 0]), np.abs(x[..., 1])))
+    above = x[..., 2] > surface
+    over = np.maximum(np.abs(x[..., 0]), np.abs(x[..., 1])) < 0.5
+    crossings = np.any((above[1:] != above[:-1]) & over[1:] & over[:-1], axis=0)
+    assert x0.shape[0] == 384
+    assert int(np.sum(crossings)) == 0
+
+
+# ---------------------------------------------------------------- the scene and the check
+
+
+def test_a_far_obstacle_changes_nothing_bit_for_bit():
+    x0 = np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 0.2]])
+    flow = ad.Flow(wind=ad.Uniform([1.0, 0.0, 0.5]))
+    plain = ad.Scene(flow, {"p": ad.Particles(x0)}, ground=ad.Ground())
+    far = ad.Scene(flow, {"p": ad.Particles(x0)}, ground=ad.Ground(),
+                   obstacles={"far": SphereObstacle([1e3, 0.0, 0.0], 1.0)})
+    a = ad.simulate(plain, 0.5, 0.01, substeps=10)["p"].positions
+    b = ad.simulate(far, 0.5, 0.01, substeps=10)["p"].positions
+    assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_a_refused_step_names_the_obstacle_that_limits_it():
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles([[0.0, 0.0, 1.0]])}, obstacles={"bin": BIN})
+    with pytest.raises(ValueError, match=r"limited by obstacles\.bin contact 100%"):
+        ad.simulate(scene, 0.1, 0.01)
+    rates = ad.sim.stability_rates(scene)
+    assert rates.parts[-1] == ("obstacles.bin contact", K, float(CONTACT.damping))
+
+
+def test_obstacle_parameters_are_free_by_dotted_names():
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles([[0.0, 0.0, 1.0]])}, obstacles={"bin": BIN})
+    free = ad.free(scene, "obstacles.bin.centre", "obstacles.bin.contact.friction")
+    assert free.names == ("obstacles.bin.centre", "obstacles.bin.contact.friction")
+    with pytest.raises(ValueError, match=r"obstacles\.bin\.radius"):
+        ad.free(scene, "obstacles.bin.radiu")
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: Bin([0, 0, 0], -1.0, 1.0), "Bin.radius must be positive"),
+    (lambda: Bin([0, 0, 0], 1.0, 1.0, floor=1.0), "Bin.floor"),
+    (lambda: Bin([0, 0], 1.0, 1.0), r"Bin.centre must have shape \(3,\)"),
+    (lambda: BoxObstacle([0, 0, 0], [1, 1, 1], rounding=0.6), "BoxObstacle.rounding"),
+    (lambda: CylinderObstacle([0, 0, 0], [0, 0, 0], 1.0), "CylinderObstacle.axis"),
+    (lambda: MeshObstacle(TETRA_V, [[0, 1, 4]]), "MeshObstacle.faces must index"),
+    (lambda: MeshObstacle(TETRA_V, [[0, 1, 1]]), r"MeshObstacle.faces\[0\] is a degenerate"),
+    (lambda: MeshObstacle(TETRA_V, TETRA_F[:3], closed=True), "do not bound a volume"),
+    (lambda: MeshObstacle(TETRA_V, TETRA_F, thickness=0.0), "MeshObstacle.thickness"),
+    (lambda: Contact(stiffness=0.0), "Contact.stiffness must be positive"),
+    (lambda: ad.Scene(ad.Flow(), {"p": ad.Particles([[0, 0, 0]])}, obstacles={"1x": BIN}),
+     "obstacle names"),
+    (lambda: ad.Scene(ad.Flow(), {"p": ad.Particles([[0, 0, 0]])},
+                      obstacles={"b": ad.Box([0, 0, 0], [1, 1, 1])}),
+     r"Scene.obstacles\['b'\] must be an obstacle"),
+])
+def test_bad_input_is_refused_by_name(make, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        make()
+
+
+def test_scene_files_refuse_obstacles_for_now():
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles([[0.0, 0.0, 1.0]])}, obstacles={"bin": BIN})
+    with pytest.raises(ValueError, match="do not hold obstacles yet"):
+        ad.io.to_spec(scene)
