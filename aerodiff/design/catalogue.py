@@ -2,7 +2,8 @@
 
 A name is the path to an inexact array leaf of the scene, its steps joined by dots:
 ``flow.<group>.<field>`` (``.values`` / ``.times`` inside a Track; the plain Track name means
-its values), ``bodies.<group>.<field>``, ``gravity``, ``ground.<field>``. A resolved name is a
+its values), ``bodies.<group>.<field>``, ``gravity``, ``ground.<field>``,
+``obstacles.<name>.<field>`` (``obstacles.<name>.contact.<field>``). A resolved name is a
 :data:`LeafPath` of ("attr", name) / ("key", name) steps, which :func:`value_at` follows.
 """
 
