@@ -143,8 +143,8 @@ def _box_distance(q, rounding: ArrayLike = 0.0):
 
 class PlaneObstacle(AbstractObstacle):
     """The half-space below the plane through ``point`` (3,) m with outward ``normal`` (3,)
-    (normalised; the side it points to is free). The ground z = h is
-    ``PlaneObstacle([0, 0, h], [0, 0, 1])``."""
+    (any length: it is normalised where it is used, so that it reads back from a scene
+    file as written). The ground z = h is ``PlaneObstacle([0, 0, h], [0, 0, 1])``."""
 
     point: Float[Array, "3"]
     normal: Float[Array, "3"]
@@ -152,9 +152,8 @@ class PlaneObstacle(AbstractObstacle):
 
     def __init__(self, point, normal=(0.0, 0.0, 1.0), contact: Contact | None = None):
         self.point = as_float_array("PlaneObstacle.point", point, (3,))
-        normal = as_float_array("PlaneObstacle.normal", normal, (3,))
-        check_nonzero_vectors("PlaneObstacle.normal", normal)
-        self.normal = unit(normal)
+        self.normal = as_float_array("PlaneObstacle.normal", normal, (3,))
+        check_nonzero_vectors("PlaneObstacle.normal", self.normal)
         self.contact = _contact("PlaneObstacle", contact)
 
     def _distance(self, x):

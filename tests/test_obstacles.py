@@ -6,6 +6,8 @@ softness w), at d = -w ln(e^{g/(k w)} - 1), as on the ground. A crossing is a ma
 changes side of a wall's mid-surface between two saved steps while within the wall's extent.
 """
 
+import inspect
+
 import equinox as eqx
 import jax
 import jax.flatten_util
@@ -380,8 +382,70 @@ def test_bad_input_is_refused_by_name(make, match):
         make()
 
 
-def test_scene_files_refuse_obstacles_for_now():
+def _every_kind():
+    return {"wall": PlaneObstacle([0.0, 0.0, 0.1], [0.0, 1.0, 1.0]),
+            "ball": SphereObstacle([1.0, 1.0, 1.0], 0.3),
+            "box": BoxObstacle([0.0, 0.0, 0.0], [1.0, 2.0, 3.0], 0.1),
+            "post": CylinderObstacle([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.2),
+            "bin": Bin([4.0, 0.0, 0.0], 0.5, 0.6, floor=0.03),
+            "slide": MeshObstacle(PYRAMID_V, PYRAMID_F, contact=Contact(friction=0.2)),
+            "tetra": MeshObstacle(TETRA_V, TETRA_F, closed=True)}
+
+
+def test_scene_files_hold_every_kind_of_obstacle_and_read_back_exactly():
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles([[0.0, 0.0, 1.0]])}, obstacles=_every_kind())
+    text = ad.io.dumps(ad.io.to_spec(scene, settings=ad.io.SolveSettings(t1=1.0, dt=0.01)))
+    assert '[obstacles.bin]\nkind = "bin"' in text and "contact = { friction = 0.2 }" in text
+    assert eqx.tree_equal(ad.io.loads(text).scene, scene)
+
+
+def test_a_solved_obstacle_is_written_back():
     scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
                      {"p": ad.Particles([[0.0, 0.0, 1.0]])}, obstacles={"bin": BIN})
-    with pytest.raises(ValueError, match="do not hold obstacles yet"):
-        ad.io.to_spec(scene)
+    problem = ad.io.from_spec(ad.io.to_spec(
+        scene, free={"names": ["obstacles.bin.centre", "obstacles.bin.contact.friction"]},
+        settings=ad.io.SolveSettings(t1=1.0, dt=0.01)))
+    solved = eqx.tree_at(lambda s: (s.obstacles["bin"].centre,
+                                    s.obstacles["bin"].contact.friction), problem.scene,
+                         (jnp.array([1.0, 2.0, 0.0]), jnp.float32(0.25)))
+    written = ad.io.with_solution(problem, solved)
+    assert eqx.tree_equal(written.scene, solved)
+    assert written.free is not None and written.free.names == problem.free.names
+
+
+@pytest.mark.parametrize("table, match", [
+    ('kind = "bin"\ncentre = [0.0, 0.0, 0.0]\nheight = 1.0',
+     r"\[obstacles.it\] radius: missing"),
+    ('kind = "bins"', r"kind: unknown obstacle \"bins\" \(did you mean 'bin'\?\)"),
+    ('kind = "sphere"\ncentre = [0.0, 0.0, 0.0]\nradius = -1.0',
+     r"\[obstacles.it\] radius: SphereObstacle.radius must be positive"),
+    ('kind = "sphere"\ncentre = [0.0, 0.0, 0.0]\nradius = 1.0\ncontact = {stifness = 1.0}',
+     r"contact.stifness: unknown key \(did you mean 'stiffness'\?\)"),
+    ('kind = "mesh"\nvertices = [[0.0, 0.0, 0.0]]\nfaces = [[0.5, 0, 0]]',
+     "faces: expected integer vertex indices"),
+])
+def test_bad_obstacle_tables_are_refused_by_file_table_and_key(table, match):
+    text = ('[bodies.b]\nkind = "particles"\npositions = [[0.0, 0.0, 1.0]]\n'
+            f"[obstacles.it]\n{table}\n[solve]\nt1 = 1.0\ndt = 0.5\n")
+    with pytest.raises(ad.io.SceneFileError, match=match):
+        ad.io.loads(text)
+
+
+def test_the_scene_file_reference_lists_each_obstacle_kinds_keys():
+    from aerodiff.io import _schema
+    from tests.io.test_scene_file_reference import TABLES, check_default, check_table, defaults
+
+    rows = TABLES["obstacles"]
+    taken: dict[str, dict[str, object]] = {}
+    for kind, cls in _schema.OBSTACLE_KINDS.items():
+        for key, default in {"kind": inspect.Parameter.empty, **defaults(cls)}.items():
+            named = {k.strip() for k in rows[key]["kinds"].split(",")}
+            assert named == {"all"} or kind in named, f"obstacles: {key}: {kind} not named"
+            taken.setdefault(key, {})[kind] = default
+    assert set(rows) == set(taken)
+    for key, by_kind in taken.items():
+        if len({repr(d) for d in by_kind.values()}) == 1:  # one default: the cell says it
+            check_default("obstacles", key, next(iter(by_kind.values())),
+                          rows[key]["default"])
+    check_table("contact", defaults(Contact))

@@ -1,7 +1,7 @@
 """Scene files: a whole design problem in TOML, read and written exactly.
 
 A scene file holds the scene (named flow groups with their values, body groups as their
-random seeds and settings, the ground, gravity), the targets, the free parameters with
+random seeds and settings, the ground, obstacles, gravity), the targets, the free parameters with
 their bounds and ties, the solver settings, and optionally held-out bodies::
 
     gravity = [0.0, 0.0, -9.81]            # optional; this is the default
@@ -32,6 +32,13 @@ their bounds and ties, the solver settings, and optionally held-out bodies::
 
     [ground]                               # optional: no [ground], no ground
     height = 0.0
+
+    [obstacles.bin]                        # optional: plane, sphere, box, cylinder, bin, mesh
+    kind = "bin"                           # with the class's arguments (aerodiff.Bin)
+    centre = [4.0, 0.0, 0.0]
+    radius = 0.4
+    height = 0.6
+    contact = {friction = 0.3}             # optional: aerodiff.Contact's keys
 
     [[targets]]                            # keyframe, path, capture, avoid
     kind = "capture"

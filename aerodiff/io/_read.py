@@ -20,6 +20,7 @@ from ..body.particles import Particles
 from ..design import SOLVERS, AbstractTarget, FreeParameters, free
 from ..flow.field import Flow
 from ..flow.primitives import AbstractPrimitive
+from ..obstacles import AbstractObstacle, Contact
 from ..scene import Scene
 from ._encode import plain_data
 from ._schema import (
@@ -30,6 +31,8 @@ from ._schema import (
     LEAF_KEYS,
     LEAF_NUMBERS,
     LEAF_PAIRS,
+    OBSTACLE_KINDS,
+    OBSTACLE_WHAT,
     PARTICLE_KEYS,
     RANDOM_KEYS,
     TARGET_KINDS,
@@ -107,7 +110,8 @@ def from_spec(spec: Mapping[str, Any], *, source: str = "<spec>") -> Problem:
 
 
 def _scene(root: Where, spec: dict[str, Any], bodies_spec: dict) -> Scene:
-    """The scene of a spec: ``[flow]``, ``[bodies]``, ``[ground]`` and ``gravity``."""
+    """The scene of a spec: ``[flow]``, ``[bodies]``, ``[ground]``, ``[obstacles]`` and
+    ``gravity``."""
     source = root.source
     flow_spec = as_table(root, "flow", spec.get("flow", {}))
     groups = {name: _flow_group(source, name, table) for name, table in flow_spec.items()}
@@ -122,13 +126,15 @@ def _scene(root: Where, spec: dict[str, Any], bodies_spec: dict) -> Scene:
     ground = None
     if "ground" in spec:
         ground = _ground(Where(source, "[ground]"), spec["ground"])
+    obstacles_spec = as_table(root, "obstacles", spec.get("obstacles", {}))
+    obstacles = {name: _obstacle(source, name, table) for name, table in obstacles_spec.items()}
     kwargs = {}
     if "gravity" in spec:
         kwargs["gravity"] = read_numbers(root, "gravity", spec["gravity"], "an [x, y, z] vector")
     if "description" in spec:
         read_string(root, "description", spec["description"])
     try:
-        return Scene(flow, bodies, ground=ground, **kwargs)
+        return Scene(flow, bodies, ground=ground, obstacles=obstacles, **kwargs)
     except (ValueError, TypeError) as e:
         raise wrapped_error(root, e, "Scene", ("gravity",)) from None
 
@@ -264,6 +270,43 @@ def _ground(at: Where, table) -> Ground:
         return Ground(**kwargs)
     except (ValueError, TypeError) as e:
         raise wrapped_error(at, e, "Ground", params) from None
+
+
+def _obstacle(source: str, name: str, table) -> AbstractObstacle:
+    """``[obstacles.NAME]``: its ``kind`` (plane, sphere, box, cylinder, bin, mesh), the
+    class's arguments and an optional ``contact`` table of :class:`Contact`'s."""
+    at = _kinded_table(source, f"obstacles.{name}", table)
+    kind = read_kind(at, table, OBSTACLE_KINDS, "obstacle")
+    cls = OBSTACLE_KINDS[kind]
+    params = signature_of(cls)
+    check_keys(at, table, ("kind", *params), required=required_keys(params),
+               what=f"a {kind} obstacle")
+    kwargs: dict[str, Any] = {}
+    for key, value in table.items():
+        if key == "kind":
+            continue
+        if key == "contact":
+            contact = as_table(at, key, value)
+            contact_params = signature_of(Contact)
+            check_keys(at, contact, contact_params, what="a contact", prefix=key)
+            try:
+                kwargs[key] = Contact(**{k: read_number(at, f"{key}.{k}", v)
+                                         for k, v in contact.items()})
+            except (ValueError, TypeError) as e:
+                raise wrapped_error(at, e, "Contact", contact_params, key) from None
+        elif key == "closed":
+            kwargs[key] = read_boolean(at, key, value)
+        elif key == "faces":
+            faces = read_numbers(at, key, value, "a list of F [i, j, k] vertex indices")
+            if not np.array_equal(faces, np.round(faces)):
+                raise at.error(key, f"expected integer vertex indices, got {show(value)}")
+            kwargs[key] = faces.astype(np.int64)
+        else:
+            kwargs[key] = read_numbers(at, key, value, OBSTACLE_WHAT.get(key, "a number"))
+    try:
+        return cls(**kwargs)
+    except (ValueError, TypeError) as e:
+        raise wrapped_error(at, e, cls.__name__, params) from None
 
 
 def _positive(at: Where, key: str, v) -> float:

@@ -17,6 +17,7 @@ from ..flow.primitives import (
     Uniform,
 )
 from ..geometry import Box, Cylinder, Disk, Point, Sphere
+from ..obstacles import OBSTACLE_KINDS as OBSTACLE_KINDS
 
 # the kind key of each table: flow groups by class name, regions, targets, body groups
 FLOW_KINDS = {cls.__name__: cls for cls in (Uniform, LineSource, LineVortex, SpiralVortex,
@@ -25,8 +26,8 @@ REGION_KINDS = {"point": Point, "sphere": Sphere, "box": Box, "cylinder": Cylind
                 "disk": Disk}
 TARGET_KINDS = {"keyframe": Keyframe, "path": PathTarget, "capture": Capture, "avoid": Avoid}
 # the top-level keys and tables of a scene file
-TOP_LEVEL = ("description", "gravity", "flow", "bodies", "ground", "targets", "free", "solve",
-             "holdout")
+TOP_LEVEL = ("description", "gravity", "flow", "bodies", "ground", "obstacles", "targets",
+             "free", "solve", "holdout")
 
 # what a flow value must look like, for the messages (K: primitives in the group)
 FLOW_WHAT = {
@@ -41,6 +42,9 @@ FLOW_WHAT = {
 REGION_WHAT = {"centre": "an [x, y, z] point", "lo": "an [x, y, z] corner",
                "hi": "an [x, y, z] corner", "axis": "an [x, y, z] vector",
                "normal": "an [x, y, z] vector", "radius": "a number", "tolerance": "a number"}
+OBSTACLE_WHAT = {"centre": "an [x, y, z] point", "point": "an [x, y, z] point",
+                 "normal": "an [x, y, z] vector", "axis": "an [x, y, z] vector",
+                 "size": "[x, y, z] edge lengths", "vertices": "a list of V [x, y, z] points"}
 # keywords of Leaves.random and of Leaves (through it) that a scene file may set
 LEAF_PAIRS = ("length", "aspect", "mass", "dome")
 LEAF_NUMBERS = ("mass_jitter", "stiffness", "stiffness_jitter")

@@ -22,7 +22,7 @@ def with_solution(problem: Problem, solved) -> Problem:
 
     ``problem`` is a scene file's problem or a built-in one (written from its values and
     recipes); ``solved`` is a :class:`~aerodiff.DesignResult` or a Scene of the same
-    structure as ``problem.scene``. Every flow value, ground value and gravity that differs
+    structure as ``problem.scene``. Every flow, ground and obstacle value and gravity that differs
     is written explicitly into the spec (a Track as a track table); a body group keeps its
     recipe unless a free parameter changed it, then the changed values are written
     explicitly (particle positions replace the random placement).
@@ -37,9 +37,10 @@ def with_solution(problem: Problem, solved) -> Problem:
                         f"{type(solved).__name__}")
     old = problem.scene
     if (set(scene.flow.groups) != set(old.flow.groups)
-            or set(scene.bodies) != set(old.bodies)):
-        raise ValueError("with_solution: the solved scene has other flow or body groups than "
-                         "the problem's")
+            or set(scene.bodies) != set(old.bodies)
+            or set(scene.obstacles) != set(old.obstacles)):
+        raise ValueError("with_solution: the solved scene has other flow or body groups or "
+                         "obstacles than the problem's")
     spec = copy.deepcopy(problem_spec(problem))
     _write_flow(spec, scene, old)
     for name, body in scene.bodies.items():
@@ -48,8 +49,8 @@ def with_solution(problem: Problem, solved) -> Problem:
 
 
 def _write_flow(spec: dict, scene: Scene, old: Scene) -> None:
-    """Every flow value, ground value and gravity of ``scene`` that differs from ``old``
-    into ``spec``."""
+    """Every flow value, ground value, obstacle value and gravity of ``scene`` that differs
+    from ``old`` into ``spec``."""
     for name, group in scene.flow.groups.items():
         table = spec["flow"][name]
         for field, value in _changed(group, old.flow.groups[name]):
@@ -57,6 +58,15 @@ def _write_flow(spec: dict, scene: Scene, old: Scene) -> None:
     if scene.ground is not None and old.ground is not None:
         for field, value in _changed(scene.ground, old.ground):
             spec["ground"][field] = number_data(value)
+    for name, obstacle in scene.obstacles.items():
+        table = spec["obstacles"][name]
+        for field, value in _changed(obstacle, old.obstacles[name]):
+            if field == "contact":
+                contact = table.setdefault("contact", {})
+                for f, v in _changed(value, old.obstacles[name].contact):
+                    contact[f] = number_data(v)
+            else:
+                table[field] = number_data(value)
     if not bool(eqx.tree_equal(scene.gravity, old.gravity)):
         spec["gravity"] = encode_value(scene.gravity)
 

@@ -19,10 +19,11 @@ from ..body.particles import Particles
 from ..design import AbstractTarget, FreeParameters
 from ..design import free as free_parameters
 from ..geometry import AbstractRegion
+from ..obstacles import Contact
 from ..scene import Scene
 from ._encode import encode_value, number_data, plain_data
 from ._read import from_spec
-from ._schema import FLOW_KINDS, TARGET_KINDS, signature_of
+from ._schema import FLOW_KINDS, OBSTACLE_KINDS, TARGET_KINDS, signature_of
 
 
 def problem_spec(problem: Problem) -> dict[str, Any]:
@@ -69,9 +70,6 @@ def to_spec(scene: Scene, targets=(), free=None, settings=None, *, holdout=None,
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"to_spec: scene must be an aerodiff.Scene, got {type(scene).__name__}")
-    if scene.obstacles:
-        raise ValueError(f"to_spec: scene files do not hold obstacles yet (the scene has "
-                         f"{', '.join(sorted(scene.obstacles))}); save the scene without them")
     if isinstance(targets, AbstractTarget):
         targets = [targets]
     targets = list(targets)
@@ -87,6 +85,9 @@ def to_spec(scene: Scene, targets=(), free=None, settings=None, *, holdout=None,
                       for name, body in scene.bodies.items()}
     if scene.ground is not None:
         spec["ground"] = _ground_table(scene.ground)
+    if scene.obstacles:
+        spec["obstacles"] = {name: _obstacle_table(f"obstacles.{name}", obstacle)
+                             for name, obstacle in scene.obstacles.items()}
     if targets:
         spec["targets"] = [_target_table(k, t) for k, t in enumerate(targets)]
     if free is not None:
@@ -154,6 +155,11 @@ def _difference(a: Scene, b: Scene) -> str | None:
             return f"bodies.{name}"
     if not bool(eqx.tree_equal(a.ground, b.ground)):
         return "ground"
+    if set(a.obstacles) != set(b.obstacles):
+        return "obstacles"
+    for name, obstacle in b.obstacles.items():
+        if not bool(eqx.tree_equal(a.obstacles[name], obstacle)):
+            return f"obstacles.{name}"
     if not bool(eqx.tree_equal(a, b)):
         return "gravity"
     return None
@@ -206,6 +212,34 @@ def _ground_table(ground: Ground) -> dict[str, float]:
         v = number_data(getattr(ground, f.name))
         if f.name != "height" and v != number_data(getattr(default, f.name)):
             table[f.name] = v
+    return table
+
+
+def _obstacle_table(where: str, obstacle) -> dict[str, Any]:
+    """``[obstacles.NAME]``: the kind, every argument, the contact's values that differ
+    from the defaults."""
+    kind = next((k for k, cls in OBSTACLE_KINDS.items() if type(obstacle) is cls), None)
+    if kind is None:
+        raise ValueError(f"to_spec: {where} is a {type(obstacle).__name__}, which a scene "
+                         f"file cannot hold; the kinds are: {', '.join(OBSTACLE_KINDS)}")
+    table: dict[str, Any] = {"kind": kind}
+    for key in signature_of(type(obstacle)):
+        value = getattr(obstacle, key)
+        if key == "faces":
+            table[key] = [list(face) for face in value]
+        elif key == "closed":
+            if value:
+                table[key] = True
+        elif key == "contact":
+            default = Contact()
+            contact = {f.name: number_data(getattr(value, f.name))
+                       for f in dataclasses.fields(value)
+                       if number_data(getattr(value, f.name))
+                       != number_data(getattr(default, f.name))}
+            if contact:
+                table[key] = contact
+        else:
+            table[key] = number_data(value)
     return table
 
 
