@@ -93,7 +93,8 @@ def _add_solve(commands) -> None:
         f"{EXIT_NOT_SOLVED}: not solved (the best design is written); 2: bad arguments or "
         "scene file.",
         epilog=f"Scene files: every table and key, with units and defaults, in {SCENE_FILES_DOC} "
-        "of the aerodiff repository (aerodiff.io reads them); aerodiff demo NAME --save-toml "
+        "of the aerodiff repository (aerodiff.io reads them); examples to start from in its "
+        "examples/ folder (aerodiff solve examples/bin.toml); aerodiff demo NAME --save-toml "
         "FILE writes a built-in problem as one.",
         formatter_class=_WholePaths,
     )
