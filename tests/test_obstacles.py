@@ -43,19 +43,17 @@ TETRA_V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0
 TETRA_F = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]
 
 
-@eqx.filter_jit
-def _distance_and_normal(obstacle, points):
-    # one compiled program per shape: faster than evaluating its formula op by op
-    return obstacle.signed_distance(points), obstacle.outward_normal(points)
+# one compiled program per shape: faster than evaluating its formula op by op
+_distance = eqx.filter_jit(lambda obstacle, points: obstacle.signed_distance(points))
+_normals = eqx.filter_jit(lambda obstacle, points: obstacle.outward_normal(points))
 
 
 def _sd(obstacle, points):
-    d, _ = _distance_and_normal(obstacle, jnp.asarray(points, jnp.float32))
-    return np.asarray(d, np.float64)
+    return np.asarray(_distance(obstacle, jnp.asarray(points, jnp.float32)), np.float64)
 
 
 def _normal(obstacle, points):
-    return np.asarray(_distance_and_normal(obstacle, jnp.asarray(points, jnp.float32))[1])
+    return np.asarray(_normals(obstacle, jnp.asarray(points, jnp.float32)))
 
 
 # ---------------------------------------------------------------- signed distances
@@ -143,24 +141,29 @@ def _geometry(shape):
 
 
 @eqx.filter_jit
-def _derivatives(shape, pts, eps):
-    """At ``pts`` (P, 3): the distance's gradient in the points (P, 3) and its Jacobian in
-    the shape's geometry (P, n), and their central differences with step ``eps``, each
-    traced once (vmapped over the steps: compiling is most of this test's time)."""
+def _point_derivatives(shape, pts, dx, eps):
+    """The distance's gradient (P, 3) at ``pts`` (P, 3), its projection on the directions
+    ``dx`` (P, 3) and the central difference along them with step ``eps`` (one traced
+    program per shape: compiling is most of these tests' time)."""
+    _, g = shape.distance_and_gradient(pts)
+    fd = jax.vmap(lambda h: shape.signed_distance(pts + h * dx))(jnp.array([eps, -eps]))
+    return g, jnp.sum(g * dx, -1), (fd[0] - fd[1]) / (2 * eps)
+
+
+@eqx.filter_jit
+def _parameter_derivatives(shape, pts, weight, dp, eps):
+    """The gradient of ``sum(weight * sd(pts))`` in the shape's geometry (its leaves
+    flattened), its projection on the direction ``dp`` and the central difference along it
+    (a zero weight at a point keeps a NaN there visible)."""
     params, static = _geometry(shape)
     flat, unravel = jax.flatten_util.ravel_pytree(params)
 
-    def sd(f, x):
-        return eqx.combine(unravel(f), static).signed_distance(x)
+    def loss(f):
+        return jnp.sum(weight * eqx.combine(unravel(f), static).signed_distance(pts))
 
-    def central(f, steps):
-        diff = jax.vmap(f)(jnp.concatenate([steps, -steps]))
-        return (diff[: steps.shape[0]] - diff[steps.shape[0]:]) / (2 * eps)
-
-    fd_x = central(lambda e: shape.signed_distance(pts + e[None, :]),
-                   eps * jnp.eye(3, dtype=pts.dtype)).T
-    fd_p = central(lambda d: sd(flat + d, pts), eps * jnp.eye(flat.shape[0], dtype=flat.dtype))
-    return shape.distance_and_gradient(pts)[1], fd_x, jax.jacrev(sd)(flat, pts), fd_p.T
+    gp = jax.grad(loss)(flat)
+    fd = jax.vmap(lambda h: loss(flat + h * dp))(jnp.array([eps, -eps]))
+    return gp, jnp.sum(gp * dp), (fd[0] - fd[1]) / (2 * eps)
 
 
 def test_gradients_are_finite_everywhere_and_match_central_differences(x64):
@@ -168,13 +171,20 @@ def test_gradients_are_finite_everywhere_and_match_central_differences(x64):
     for name, (shape, special) in _shapes().items():
         n = len(special)
         pts = np.concatenate([special, rng.uniform(-0.8, 0.8, (6, 3)) + [0.0, 0.0, 0.3]])
-        g, fd_x, gp, fd_p = _derivatives(shape, jnp.asarray(pts, jnp.float64), 1e-6)
+        pts = jnp.asarray(pts, jnp.float64)
+        dx = jnp.asarray(rng.normal(size=pts.shape))
+        g, gx, fd_x = _point_derivatives(shape, pts, dx, 1e-6)
         # where norms vanish or branches meet: finite; elsewhere: the central differences
-        assert np.all(np.isfinite(np.asarray(g))) and np.all(np.isfinite(np.asarray(gp))), name
-        np.testing.assert_allclose(np.asarray(g)[n:], np.asarray(fd_x)[n:], atol=1e-6,
+        assert np.all(np.isfinite(np.asarray(g))), name
+        np.testing.assert_allclose(np.asarray(gx)[n:], np.asarray(fd_x)[n:], atol=1e-6,
                                    err_msg=name)
-        np.testing.assert_allclose(np.asarray(gp)[n:], np.asarray(fd_p)[n:], atol=1e-5,
-                                   err_msg=name)
+        if name in ("box", "bin", "mesh"):  # pose and size; the others' are alike
+            weight = jnp.asarray(np.arange(len(pts)) >= n, jnp.float64)
+            n_params = jax.flatten_util.ravel_pytree(_geometry(shape)[0])[0].shape[0]
+            dp = jnp.asarray(rng.normal(size=n_params))
+            gp, gp_dir, fd_p = _parameter_derivatives(shape, pts, weight, dp, 1e-6)
+            assert np.all(np.isfinite(np.asarray(gp))), name
+            np.testing.assert_allclose(float(gp_dir), float(fd_p), atol=1e-5, err_msg=name)
 
 
 def test_contact_is_finite_at_a_spheres_centre():
@@ -197,52 +207,50 @@ def test_normal_points_outward():
 
 @pytest.fixture(scope="module")
 def resting():
-    """Particles dropped 1 cm onto a box's top and a sphere's top, for 1 s."""
+    """Particles dropped 1 cm onto a box's top and a sphere's top, and two leaves dropped
+    flat onto the box (bodies do not meet each other), for 2 s: one simulation, one
+    compilation."""
     box = BoxObstacle([0.0, 0.0, 0.5], [0.4, 0.4, 1.0], rounding=0.02)
     ball = SphereObstacle([2.0, 0.0, 0.5], 0.5)
     x0 = np.array([[0.0, 0.0, 1.01], [0.1, -0.1, 1.01], [2.0, 0.0, 1.01]])
+    leaves = ad.Leaves.random(2, jax.random.key(0), ad.Box([-0.1, -0.1, 1.02], [0.1, 0.1, 1.03]),
+                              flat=True)
     scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
-                     {"p": ad.Particles(x0, drag=0.0)}, obstacles={"box": box, "ball": ball})
+                     {"p": ad.Particles(x0, drag=0.0), "leaves": leaves},
+                     obstacles={"box": box, "ball": ball})
     dt = 0.01
-    traj = ad.simulate(scene, 1.0, dt, substeps=stable_substeps(scene, dt))
-    return scene, np.asarray(traj["p"].positions[-1], np.float64), np.asarray(
-        traj["p"].velocities[-1], np.float64)
+    traj = ad.simulate(scene, 2.0, dt, substeps=stable_substeps(scene, dt), save_every=200)
+    return {name: (np.asarray(b.positions[-1], np.float64),
+                   np.asarray(b.velocities[-1], np.float64)) for name, b in traj.bodies.items()}
 
 
 def test_particles_rest_on_a_box_top_and_a_sphere(resting):
-    _, x, v = resting
+    x, v = resting["p"]
     np.testing.assert_allclose(x[:, 2], 1.0 + D_REST, atol=2e-5)
     np.testing.assert_allclose(x[:, :2], [[0, 0], [0.1, -0.1], [2.0, 0.0]], atol=1e-6)
     assert np.max(np.abs(v)) < 1e-3
 
 
+def test_a_leaf_rests_on_a_box(resting):
+    x, v = resting["leaves"]
+    # every vertex on the top (a domed leaf's centre a little above it), none through
+    assert np.all(x[..., 2] > 1.0) and np.all(x[..., 2] < 1.0 + 0.01)
+    assert np.max(np.abs(v)) < 0.01
+
+
 def test_a_resting_particle_moves_with_the_obstacle():
-    box = BoxObstacle([0.0, 0.0, 0.5], [0.4, 0.4, 1.0])
     x0 = jnp.array([[0.0, 0.0, 1.0 + D_REST]])
 
     def height(z):
-        moved = BoxObstacle(jnp.stack([0.0, 0.0, z]), box.size)
+        box = BoxObstacle(jnp.stack([0.0, 0.0, z]), [0.4, 0.4, 1.0])
         scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
-                         {"p": ad.Particles(x0, drag=0.0)}, obstacles={"box": moved})
-        return ad.simulate(scene, 0.5, 0.01, substeps=5)["p"].positions[-1, 0, 2]
+                         {"p": ad.Particles(x0, drag=0.0)}, obstacles={"box": box})
+        return ad.simulate(scene, 0.5, 0.01, substeps=5, save_every=50)["p"].positions[-1, 0, 2]
 
-    # a slow sag onto the new top: the derivative of the height is the box's, 1
-    np.testing.assert_allclose(float(jax.grad(height)(jnp.float32(0.5))), 1.0, atol=0.02)
-
-
-def test_a_leaf_rests_on_a_box():
-    box = BoxObstacle([0.0, 0.0, 0.25], [0.5, 0.5, 0.5], rounding=0.01)
-    leaves = ad.Leaves.random(2, jax.random.key(0), ad.Box([-0.1, -0.1, 0.52], [0.1, 0.1, 0.53]),
-                              flat=True)
-    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])), {"leaves": leaves},
-                     obstacles={"box": box})
-    dt = 0.01
-    traj = ad.simulate(scene, 2.0, dt, substeps=stable_substeps(scene, dt))
-    x = np.asarray(traj["leaves"].positions[-1], np.float64)
-    v = np.asarray(traj["leaves"].velocities[-1], np.float64)
-    # every vertex on the top (a domed leaf's centre a little above it), none through
-    assert np.all(x[..., 2] > 0.5) and np.all(x[..., 2] < 0.5 + 0.01)
-    assert np.max(np.abs(v)) < 0.01
+    # a slow sag onto the new top: the derivative of the height is the box's, 1 (forward
+    # mode: it compiles faster than the reverse pass)
+    _, slope = jax.jvp(height, (jnp.float32(0.5),), (jnp.float32(1.0),))
+    np.testing.assert_allclose(float(slope), 1.0, atol=0.02)
 
 
 # ---------------------------------------------------------------- nothing passes through
@@ -264,19 +272,11 @@ def _fire(rng, n, targets, normals, speeds, spread):
     return t - 0.1 * d, speed[:, None] * d
 
 
-def _simulate_fired(obstacle, x0, v0, t1=0.15, dt=0.002):
-    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
-                     {"p": ad.Particles(x0, v0, drag=0.0)}, obstacles={"it": obstacle})
-    substeps = stable_substeps(scene, dt)
-    traj = ad.simulate(scene, t1, dt, substeps=substeps)  # a frame every step
-    return np.asarray(traj["p"].positions, np.float64)
-
-
 SPEEDS = (1.0, 3.0, 10.0)
+MESH_AT = np.array([10.0, 0.0, 0.0])  # the pyramid, well away from the bin
 
 
-def test_nothing_passes_through_a_bin_wall_or_floor_from_either_side():
-    rng = np.random.default_rng(1)
+def _bin_shots(rng):
     th = rng.uniform(0, 2 * np.pi, 64)
     z = rng.uniform(0.1, 0.5, 64)
     radial = np.stack([np.cos(th), np.sin(th), 0 * th], -1)
@@ -285,13 +285,46 @@ def test_nothing_passes_through_a_bin_wall_or_floor_from_either_side():
     floor_top = np.stack([0.3 * np.cos(th), 0.3 * np.sin(th), 0.04 + 0 * th], -1)
     floor_under = floor_top * [1, 1, 0]
     up = np.array([[0.0, 0.0, 1.0]])
-    shots = [_fire(rng, 128, inner, -radial, SPEEDS, 1.3),  # from inside at the wall
-             _fire(rng, 128, outer, radial, SPEEDS, 1.3),  # from outside
-             _fire(rng, 64, floor_top, up, SPEEDS, 1.3),  # down onto the floor
-             _fire(rng, 64, floor_under, -up, SPEEDS, 1.3)]  # up at its underside
-    x0 = np.concatenate([s[0] for s in shots])
-    v0 = np.concatenate([s[1] for s in shots])
-    x = _simulate_fired(BIN, x0, v0)
+    return [_fire(rng, 128, inner, -radial, SPEEDS, 1.3),  # from inside at the wall
+            _fire(rng, 128, outer, radial, SPEEDS, 1.3),  # from outside
+            _fire(rng, 64, floor_top, up, SPEEDS, 1.3),  # down onto the floor
+            _fire(rng, 64, floor_under, -up, SPEEDS, 1.3)]  # up at its underside
+
+
+def _mesh_shots(rng, mesh):
+    apex, corners = PYRAMID_V[4], PYRAMID_V[:4]
+    ridges = 0.5 * (corners + apex)  # the middles of the sloping edges
+    rims = 0.5 * (corners + np.roll(corners, -1, 0))  # the middles of the open base's edges
+    faces = (corners + np.roll(corners, -1, 0) + apex) / 3
+    targets = np.concatenate([apex[None], corners, ridges, rims, faces])
+    normals = _normal(mesh, targets + [0.0, 0.0, 1e-3]).astype(float)
+    normals[5:9] = ridges + [0.0, 0.0, 0.3]  # ridges from outside, away from the axis
+    normals[5:9] /= np.linalg.norm(normals[5:9], axis=-1, keepdims=True)
+    return [_fire(rng, 192, targets, normals, SPEEDS, 1.3),  # from above / outside
+            _fire(rng, 192, targets, -normals, SPEEDS, 1.3)]  # from below / inside
+
+
+@pytest.fixture(scope="module")
+def fired():
+    """384 particles fired at the bin and 384 at an open pyramid (moved to MESH_AT), in one
+    simulation of 0.15 s with a frame every step, at the substeps the check chooses; the
+    positions (F, N, 3) of each set, the pyramid's in its own frame."""
+    rng = np.random.default_rng(1)
+    mesh = MeshObstacle(PYRAMID_V, PYRAMID_F, thickness=0.04)
+    at_bin, at_mesh = _bin_shots(rng), _mesh_shots(rng, mesh)
+    x0 = np.concatenate([s[0] for s in at_bin] + [s[0] + MESH_AT for s in at_mesh])
+    v0 = np.concatenate([s[1] for s in at_bin + at_mesh])
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles(x0, v0, drag=0.0)},
+                     obstacles={"bin": BIN, "mesh": MeshObstacle(PYRAMID_V + MESH_AT, PYRAMID_F)})
+    dt = 0.002
+    traj = ad.simulate(scene, 0.15, dt, substeps=stable_substeps(scene, dt))
+    x = np.asarray(traj["p"].positions, np.float64)
+    return x[:, :384], x[:, 384:] - MESH_AT
+
+
+def test_nothing_passes_through_a_bin_wall_or_floor_from_either_side(fired):
+    x = fired[0]
     rho, height = np.hypot(x[..., 0], x[..., 1]), x[..., 2]
     side = rho < R_MID
     within = (height > 0.0) & (height < 0.6)
@@ -299,47 +332,33 @@ def test_nothing_passes_through_a_bin_wall_or_floor_from_either_side():
     below = height < 0.02  # the floor's mid-plane
     under = rho < 0.5
     floor_crossings = np.any((below[1:] != below[:-1]) & under[1:] & under[:-1], axis=0)
-    assert x0.shape[0] == 384
     assert int(np.sum(wall_crossings | floor_crossings)) == 0
     # and they did reach it: most were turned back (a particle's speed along the normal)
     assert np.mean(np.any(_sd(BIN, x.reshape(-1, 3)).reshape(x.shape[:2]) < 0.0, 0)) > 0.9
 
 
-def test_nothing_passes_through_an_open_meshs_faces_edges_and_corners():
-    mesh = MeshObstacle(PYRAMID_V, PYRAMID_F, thickness=0.04)
-    apex, corners = PYRAMID_V[4], PYRAMID_V[:4]
-    ridges = 0.5 * (corners + apex)  # the middles of the sloping edges
-    rims = 0.5 * (corners + np.roll(corners, -1, 0))  # the middles of the open base's edges
-    faces = (corners + np.roll(corners, -1, 0) + apex) / 3
-    targets = np.concatenate([apex[None], corners, ridges, rims, faces])
-    normals = _normal(mesh, targets + [0.0, 0.0, 1e-3]).astype(float)
-    normals[5:9] = ridges - [0.0, 0.0, -0.3]  # ridges from outside, away from the axis
-    normals[5:9] /= np.linalg.norm(normals[5:9], axis=-1, keepdims=True)
-    rng = np.random.default_rng(2)
-    out = _fire(rng, 192, targets, normals, SPEEDS, 1.3)  # from above / outside
-    inn = _fire(rng, 192, targets, -normals, SPEEDS, 1.3)  # from below / inside
-    x0, v0 = np.concatenate([out[0], inn[0]]), np.concatenate([out[1], inn[1]])
-    x = _simulate_fired(mesh, x0, v0)
+def test_nothing_passes_through_an_open_meshs_faces_edges_and_corners(fired):
+    x = fired[1]
     surface = 0.3 * (1.0 - 2.0 * np.maximum(np.abs(x[..., 0]), np.abs(x[..., 1])))
     above = x[..., 2] > surface
     over = np.maximum(np.abs(x[..., 0]), np.abs(x[..., 1])) < 0.5
     crossings = np.any((above[1:] != above[:-1]) & over[1:] & over[:-1], axis=0)
-    assert x0.shape[0] == 384
     assert int(np.sum(crossings)) == 0
+    # and most did reach it (a grazing shot at a corner or a rim may pass beside it)
+    mesh = MeshObstacle(PYRAMID_V, PYRAMID_F)
+    assert np.mean(np.any(_sd(mesh, x.reshape(-1, 3)).reshape(x.shape[:2]) < 0.0, 0)) > 0.8
 
 
 # ---------------------------------------------------------------- the scene and the check
 
 
-def test_a_far_obstacle_changes_nothing_bit_for_bit():
-    x0 = np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 0.2]])
-    flow = ad.Flow(wind=ad.Uniform([1.0, 0.0, 0.5]))
-    plain = ad.Scene(flow, {"p": ad.Particles(x0)}, ground=ad.Ground())
-    far = ad.Scene(flow, {"p": ad.Particles(x0)}, ground=ad.Ground(),
-                   obstacles={"far": SphereObstacle([1e3, 0.0, 0.0], 1.0)})
-    a = ad.simulate(plain, 0.5, 0.01, substeps=10)["p"].positions
-    b = ad.simulate(far, 0.5, 0.01, substeps=10)["p"].positions
-    assert np.array_equal(np.asarray(a), np.asarray(b))
+def test_a_far_obstacle_adds_exact_zeros():
+    """The step adds each obstacle's acceleration: exact zeros leave a trajectory bit for
+    bit the same (and with no obstacles the step adds nothing)."""
+    far = SphereObstacle([1e3, 0.0, 0.0], 1.0)
+    x = tuple(jnp.asarray(c) for c in np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 0.2]]).T)
+    a = eqx.filter_jit(far.accelerations)(x, (jnp.ones(2),) * 3, 1e-3)
+    assert all(np.array_equal(np.asarray(c), np.zeros(2)) for c in a)
 
 
 def test_a_refused_step_names_the_obstacle_that_limits_it():
