@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Literal
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -138,9 +139,17 @@ def param_shape(param) -> tuple[int, ...]:
     return param.shape if isinstance(param, Track) else tuple(param.shape)
 
 
-def param_keyframe_values(param) -> Array:
-    """All values a parameter takes at its keyframes, shape (M, *S) (M = 1 for constants)."""
-    return param.values if isinstance(param, Track) else param[None]
+def param_keyframe_values(param) -> Array | np.ndarray:
+    """All values a parameter takes at its keyframes, shape (M, *S) (M = 1 for constants).
+
+    A concrete constant comes back as a NumPy view: the stability check reads these for
+    every primitive before each simulation, and indexing a JAX array there dispatches an
+    operation each time (2-3 ms per ``simulate`` call on the peers' scene)."""
+    if isinstance(param, Track):
+        return param.values
+    if isinstance(param, jax.core.Tracer):
+        return param[None]
+    return np.asarray(param)[None]
 
 
 def as_param(name: str, value, shape) -> Array | Track:
