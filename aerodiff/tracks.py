@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import Literal
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -147,7 +146,7 @@ def param_keyframe_values(param) -> Array | np.ndarray:
     operation each time (2-3 ms per ``simulate`` call on the peers' scene)."""
     if isinstance(param, Track):
         return param.values
-    if isinstance(param, jax.core.Tracer):
+    if not is_concrete(param):
         return param[None]
     return np.asarray(param)[None]
 
