@@ -119,6 +119,11 @@ class AbstractObstacle(AbstractRegion):
         zero where the gradient vanishes (a sphere's centre)."""
         return _direction(self.distance_and_gradient(x)[1])
 
+    def extent(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Corners (lo, hi), each (3,) m, of a box that holds the solid (concrete values;
+        None for an unbounded one, a plane): what pictures frame."""
+        return None
+
     def accelerations(self, x, v, h) -> tuple[Array, Array, Array]:
         """Contact acceleration (m/s^2) of points given as components x, v (3-tuples of
         arrays of shape S), for a step of h s."""
@@ -176,6 +181,10 @@ class SphereObstacle(AbstractObstacle):
     def _distance(self, x):
         return safe_norm(x - self.centre) - self.radius
 
+    def extent(self):
+        c, r = np.asarray(self.centre, float), float(self.radius)
+        return c - r, c + r
+
 
 class BoxObstacle(AbstractObstacle):
     """An axis-aligned solid box around ``centre`` (3,) m with full edge lengths ``size``
@@ -204,6 +213,10 @@ class BoxObstacle(AbstractObstacle):
         q = jnp.abs(x - self.centre) - (0.5 * self.size - self.rounding)
         return _box_distance(q, self.rounding)
 
+    def extent(self):
+        c, half = np.asarray(self.centre, float), 0.5 * np.asarray(self.size, float)
+        return c - half, c + half
+
 
 class CylinderObstacle(AbstractObstacle):
     """A solid capped cylinder of ``radius`` (m) around the segment from ``centre`` (3,) m
@@ -230,6 +243,13 @@ class CylinderObstacle(AbstractObstacle):
         q = jnp.stack([safe_norm(d - s * a) - self.radius, jnp.abs(s - 0.5 * length)
                        - 0.5 * length])
         return _box_distance(q)
+
+    def extent(self):
+        c, a, r = (np.asarray(self.centre, float), np.asarray(self.axis, float),
+                   float(self.radius))
+        # a cap's disk reaches r sqrt(1 - a_i^2 / |a|^2) along axis i
+        reach = r * np.sqrt(np.clip(1.0 - a**2 / np.sum(a**2), 0.0, 1.0))
+        return np.minimum(c, c + a) - reach, np.maximum(c, c + a) + reach
 
 
 class Bin(AbstractObstacle):
@@ -278,6 +298,10 @@ class Bin(AbstractObstacle):
                           jnp.abs(d[2] - 0.5 * self.height) - 0.5 * self.height])
         floor = jnp.stack([rho - outer, jnp.abs(d[2] - 0.5 * self.floor) - 0.5 * self.floor])
         return jnp.minimum(_box_distance(wall), _box_distance(floor))
+
+    def extent(self):
+        c, outer = np.asarray(self.centre, float), float(self.radius + self.thickness)
+        return c - [outer, outer, 0.0], c + [outer, outer, float(self.height)]
 
 
 def _dot2(v):
@@ -393,6 +417,10 @@ class MeshObstacle(AbstractObstacle):
             w = jax.lax.stop_gradient(_winding_number(x, a, b, c))
             dist = jnp.where(jnp.abs(w) > 0.5, -dist, dist)
         return dist - 0.5 * self.thickness
+
+    def extent(self):
+        v, half = np.asarray(self.vertices, float), 0.5 * float(self.thickness)
+        return v.min(0) - half, v.max(0) + half
 
 
 def _safe_sqrt(x):

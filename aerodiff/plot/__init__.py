@@ -4,7 +4,8 @@ never needs it).
 - :func:`streamlines`: streamlines of a :class:`~aerodiff.Flow` on a plane, coloured by speed,
   a glyph per primitive (the paper's figure 1) and the stagnation streamlines in bold (fig 3);
   :func:`stagnation_points` finds the points.
-- :func:`trajectories`: one line per body; :func:`regions` draws targets and regions.
+- :func:`trajectories`: one line per body; :func:`regions` draws targets, regions and
+  obstacles (``scene.obstacles``: their sections through the middle, solid grey).
 - :func:`leaves`: leaves as shaded triangles at chosen frames (figs 5-8).
 - :func:`history`, :func:`before_after`: a solve's progress and its effect.
 - :func:`animate`: a GIF (pillow) or MP4 (ffmpeg from ``imageio-ffmpeg``) of a trajectory.

@@ -52,11 +52,13 @@ class BodyOutcome:
 
 
 def as_items(items) -> list:
-    """Targets and regions as a list (one item or None accepted)."""
+    """Targets and regions as a list (one item, a dict of named ones or None accepted)."""
     if items is None:
         return []
     if isinstance(items, AbstractRegion | AbstractTarget):
         return [items]
+    if isinstance(items, dict):  # named obstacles (scene.obstacles)
+        return list(items.values())
     return list(items)
 
 

@@ -180,12 +180,18 @@ def _target_boxes(targets) -> list[tuple[np.ndarray, np.ndarray]]:
     """(lo, hi) (3,) boxes round each target's region (a Path's key points)."""
     from ..design import Path
     from ..geometry import Box
+    from ..obstacles import AbstractObstacle
 
     boxes = []
     for item in as_items(targets):
         if isinstance(item, Path):
             p = np.asarray(item.points, float)
             boxes.append((p.min(0) - item.tolerance, p.max(0) + item.tolerance))
+            continue
+        if isinstance(item, AbstractObstacle):
+            extent = item.extent()  # None for a plane: it frames nothing
+            if extent is not None:
+                boxes.append(extent)
             continue
         region = getattr(item, "region", item)
         if isinstance(region, Box):

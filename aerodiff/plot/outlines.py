@@ -1,5 +1,5 @@
 """Regions and the targets that use them, drawn as outlines: disks, boxes, spheres, points,
-cylinders, and paths through key points."""
+cylinders, and paths through key points; solid obstacles as their cross-sections."""
 
 from __future__ import annotations
 
@@ -12,10 +12,14 @@ import numpy as np
 from .._numerics import perpendicular_frame
 from ..design import AbstractTarget, Avoid, Capture, Keyframe, Path
 from ..geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
+from ..obstacles import AbstractObstacle
 from ._axes import PROJECTIONS, axes_for, check_projection
 
 _TARGET_COLOURS = {"Keyframe": "tab:green", "Capture": "tab:purple", "Avoid": "tab:red",
                    "Path": "tab:blue"}
+OBSTACLE_COLOUR = "0.35"
+# grid points per side of an obstacle's cross-section (its signed distance's zero contour)
+_SECTION_GRID = 160
 
 
 def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float = 0.2,
@@ -28,7 +32,8 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
             a target (:class:`~aerodiff.Keyframe`, :class:`~aerodiff.Capture`,
             :class:`~aerodiff.Avoid`: its region; :class:`~aerodiff.Path`: a polyline or the
             spline through its key points, marked with their times, each in a circle of the
-            path's tolerance), or a sequence of these.
+            path's tolerance), an obstacle (:class:`~aerodiff.Bin`, ...), a sequence of
+            these, or a dict of named ones (``scene.obstacles``).
         ax: the Axes (3D for ``projection="3d"``); default a new figure.
         projection: as for :func:`trajectories`.
         color: one colour for all; default by kind (keyframes green, captures purple,
@@ -43,7 +48,9 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
     edge and no name: a "keep out" zone, not the object itself. Other disks as their
     projected outline (an ellipse, or a line seen edge on) with the normal's arrow; boxes
     as rectangles, spheres and points (their tolerance) as circles, cylinders as their
-    projected outline. In 3D: wireframes.
+    projected outline. In 3D: wireframes. An obstacle as a solid grey cross-section: the
+    zero contour of its signed distance on the plane of the view through the middle of the
+    solid (a bin's wall and floor as a U); in 3D, its three middle sections as lines.
 
     Each item's first artist carries a legend label (the target's name and what it is, e.g.
     ``"mouth (bin)"``; ``"keep out"`` once for all the Avoid regions), so ``ax.legend()``
@@ -59,8 +66,22 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
     ax = axes_for("regions", ax, three_d)
     if isinstance(items, AbstractRegion | AbstractTarget):
         items = [items]
+    names: list[str | None] = [None] * len(items)
+    if isinstance(items, dict):
+        names, items = list(items), list(items.values())
     avoid_labelled = False
     for i, item in enumerate(items):
+        if isinstance(item, AbstractObstacle):
+            name = names[i] or type(item).__name__
+            _draw_obstacle(ax, item, projection, f"region:{i}:obstacle", color or OBSTACLE_COLOUR,
+                           min(1.0, 3 * alpha), legend=f"{name} (obstacle)")
+            extent = item.extent()
+            if labels and extent is not None:
+                lo, hi = extent
+                top = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2]])
+                _label(ax, top, projection, name, color=color or OBSTACLE_COLOUR,
+                       gid=f"region:{i}:obstacle")
+            continue
         if isinstance(item, Path):
             _draw_path(ax, item, projection, f"region:{i}:Path",
                        color or _TARGET_COLOURS["Path"], labels)
@@ -248,6 +269,68 @@ def _disk_rim_and_normal(ax, region: Disk, idx, gid, color, lw=1.4):
     ax.add_patch(FancyArrowPatch((float(c[i]), float(c[j])), (float(tip[i]), float(tip[j])),
                                  arrowstyle="-|>", mutation_scale=9, color=color, lw=1.0,
                                  gid=gid, zorder=3))
+
+
+def _section(obstacle: AbstractObstacle, axes: tuple[int, int], lo, hi, n: int = _SECTION_GRID):
+    """The grid (U, V, each (n, n)) of the plane spanned by coordinates ``axes`` through the
+    middle of the box lo..hi (3,), and the obstacle's signed distance on it (n, n)."""
+    import equinox as eqx
+
+    i, j = axes
+    (k,) = {0, 1, 2} - {i, j}
+    u, w = np.linspace(lo[i], hi[i], n), np.linspace(lo[j], hi[j], n)
+    uu, ww = np.meshgrid(u, w)
+    pts = np.empty((n, n, 3))
+    pts[..., i], pts[..., j], pts[..., k] = uu, ww, 0.5 * (lo[k] + hi[k])
+    d = eqx.filter_jit(obstacle.signed_distance)(jnp.asarray(pts, jnp.float32))
+    return uu, ww, np.asarray(d, float)
+
+
+def _obstacle_box(ax, obstacle: AbstractObstacle, projection: str):
+    """Where to draw the obstacle: its extent, 10% larger (a plane: the Axes' limits)."""
+    extent = obstacle.extent()
+    if extent is None:
+        lo, hi = np.full(3, -1.0), np.full(3, 1.0)
+        if projection != "3d":
+            i, j = PROJECTIONS[projection]
+            lo[[i, j]] = ax.get_xlim()[0], ax.get_ylim()[0]
+            hi[[i, j]] = ax.get_xlim()[1], ax.get_ylim()[1]
+        return lo, hi
+    lo, hi = (np.asarray(e, float) for e in extent)
+    pad = 0.05 * np.maximum(hi - lo, 1e-3)
+    return lo - pad, hi + pad
+
+
+def _draw_obstacle(ax, obstacle: AbstractObstacle, projection, gid, color, alpha, legend):
+    """The solid's section through its middle: filled in 2D, its outline in 3D."""
+    import contourpy
+
+    lo, hi = _obstacle_box(ax, obstacle, projection)
+    if projection == "3d":
+        first = True
+        for axes in ((0, 2), (1, 2), (0, 1)):
+            uu, ww, d = _section(obstacle, axes, lo, hi, n=64)
+            (k,) = {0, 1, 2} - set(axes)
+            for line in contourpy.contour_generator(uu, ww, d).lines(0.0):
+                line = np.asarray(line, float)
+                xyz = np.empty((len(line), 3))
+                xyz[:, axes[0]], xyz[:, axes[1]] = line[:, 0], line[:, 1]
+                xyz[:, k] = 0.5 * (lo[k] + hi[k])
+                ax.plot(xyz[:, 0], xyz[:, 1], xyz[:, 2], color=color, lw=1.0, gid=gid,
+                        label=legend if first else "_nolegend_")
+                first = False
+        return
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path as MplPath
+
+    uu, ww, d = _section(obstacle, PROJECTIONS[projection], lo, hi)
+    gen = contourpy.contour_generator(uu, ww, d, fill_type="OuterCode")
+    first = True
+    for points, codes in zip(*gen.filled(-np.inf, 0.0), strict=True):  # codes keep holes
+        ax.add_patch(PathPatch(MplPath(points, codes), facecolor=color, edgecolor=color,
+                               alpha=alpha, lw=0.8, gid=gid, zorder=2,
+                               label=legend if first else "_nolegend_"))
+        first = False
 
 
 def _draw_path(ax, path: Path, projection, gid, color, labels):

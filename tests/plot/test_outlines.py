@@ -73,3 +73,30 @@ def test_a_capture_mouth_is_drawn_as_a_bin_and_avoid_regions_as_light_keep_out_z
     rings = by_gid(ax, "region:3:Path:tolerance")
     assert [r.radius for r in rings] == [0.25, 0.25]
     np.testing.assert_allclose([r.center for r in rings], [[0, 1], [1, 2]])
+
+
+def test_obstacles_are_drawn_as_their_sections(sim):
+    """A bin seen from the side is a U: its wall and floor filled, its cavity not."""
+    _, traj = sim
+    obstacles = {"bin": ad.Bin([1.0, 0.0, 0.0], radius=0.3, height=0.9, thickness=0.04),
+                 "slide": ad.MeshObstacle([[0, -1, 0], [1, -1, 0.5], [1, 1, 0.5], [0, 1, 0]],
+                                          [[0, 1, 2], [0, 2, 3]])}
+    ax = Figure().add_subplot()
+    plot.trajectories(traj, "leaves", ax=ax, projection="xz", targets=obstacles)
+    patches = [p for p in by_gid(ax, "region:0:obstacle") if hasattr(p, "contains_point")
+               and p.__class__.__name__ == "PathPatch"]
+    assert patches and by_gid(ax, "region:1:obstacle")
+    path = patches[0].get_path()
+    inside = [path.contains_point(p) for p in ((1.32, 0.5), (0.68, 0.5), (1.0, 0.02),
+                                               (1.0, 0.5), (1.0, 1.0), (1.5, 0.5))]
+    assert inside == [True, True, True, False, False, False]
+    assert "bin (obstacle)" in [t.get_text() for t in ax.get_legend().get_texts()]
+    ax3 = Figure().add_subplot(projection="3d")
+    plot.regions(obstacles, ax3, projection="3d")
+    assert len(by_gid(ax3, "region:0:obstacle")) >= 3
+    # the animation frames them too
+    from aerodiff.plot.animation import _target_boxes
+
+    (box, _) = _target_boxes(obstacles)
+    np.testing.assert_allclose(np.concatenate(box), [0.66, -0.34, 0.0, 1.34, 0.34, 0.9],
+                               atol=1e-6)
