@@ -7,7 +7,10 @@ sphere's centre, on a box's edges, on a mesh's vertices (norms are guarded, see
 feels a smooth penalty acceleration along the normal, with damping, and regularised Coulomb
 friction on its tangential velocity, the law of :class:`~aerodiff.Ground` written for any
 signed distance (:func:`contact_accelerations`). Pose, size and mesh vertices are array
-leaves, so a trajectory is differentiable in them.
+leaves, so a trajectory is differentiable in them. An obstacle's position (``centre``, a
+plane's ``point``) may be a :class:`~aerodiff.Track`: the solid then moves, and the contact
+sees the velocities of the mass points relative to it (a lifting box carries what rests on
+it, a moving belt drags it along by friction).
 
 How deep a point sinks: a point arriving at speed v stops within about 0.6 v / sqrt(stiffness)
 (m) of the surface (0.6 for the default damping ratio of about 0.45). A thin wall must be
@@ -26,6 +29,7 @@ from jaxtyping import Array, ArrayLike, Float
 from ._checks import as_float_array, brief, check_nonzero_vectors, check_positive, is_concrete
 from ._numerics import safe_norm, unit
 from .geometry import AbstractRegion
+from .tracks import Track
 
 
 class Contact(eqx.Module):
@@ -66,8 +70,8 @@ class Contact(eqx.Module):
 
 def contact_accelerations(contact: Contact, distance, gradient, v, h) -> Array:
     """Contact acceleration (m/s^2, shape (..., 3)) of points at signed ``distance`` (...,)
-    with the distance's ``gradient`` (..., 3) and velocity ``v`` (..., 3), for a step of
-    ``h`` s.
+    with the distance's ``gradient`` (..., 3) and velocity ``v`` (..., 3, relative to the
+    obstacle), for a step of ``h`` s.
 
     As :meth:`Ground.accelerations`: the penetration is a softplus of width ``softness``
     (no kink at contact), the normal acceleration stiffness x penetration minus damping,
@@ -95,40 +99,92 @@ def _direction(g):
     return g / jnp.maximum(safe_norm(g, keepdims=True), 1e-6)
 
 
+def _position(name: str, value) -> Array | Track:
+    """A position (3,) m, or a Track of them (values (M, 3)): a pose that may be keyframed."""
+    if isinstance(value, Track):
+        if value.shape != (3,):
+            raise ValueError(f"{name} as a Track must have values of shape (M, 3), got "
+                             f"{tuple(value.values.shape)}")
+        return value
+    return as_float_array(name, value, (3,))
+
+
+def _fixed(value) -> Array:
+    """A position field inside a distance formula, where :meth:`AbstractObstacle.at` has
+    already evaluated any Track."""
+    if isinstance(value, Track):
+        raise TypeError("an obstacle's Track is evaluated by at(t) before its distance")
+    return value
+
+
+def _keyframes(value) -> np.ndarray:
+    """Every position a (3,) field or a Track of them takes, (M, 3) m (for extents)."""
+    return np.asarray(value.values if isinstance(value, Track) else value[None], float)
+
+
 class AbstractObstacle(AbstractRegion):
     """A solid shape with a contact law; subclasses give the distance of one point."""
 
     contact: eqx.AbstractVar[Contact]
 
     def _distance(self, x: Float[Array, "3"]) -> Float[Array, ""]:
-        """Signed distance of one point (3,), m."""
+        """Signed distance of one point (3,), m, of the obstacle at rest (no Track)."""
         raise NotImplementedError
 
-    def signed_distance(self, x: Float[ArrayLike, "... 3"]) -> Float[Array, "..."]:
-        """Distance to the surface in m, negative inside; ``x`` has shape (..., 3)."""
-        return jnp.vectorize(self._distance, signature="(3)->()")(jnp.asarray(x))
+    def _pose_field(self) -> str | None:
+        """The field that positions the solid (a Track of it moves the solid)."""
+        return "centre"
 
-    def distance_and_gradient(self, x: Float[ArrayLike, "... 3"]
+    def _track(self) -> Track | None:
+        field = self._pose_field()
+        value = None if field is None else getattr(self, field)
+        return value if isinstance(value, Track) else None
+
+    def at(self, t) -> AbstractObstacle:
+        """The obstacle where it is at time ``t`` s (itself unless its position is a Track)."""
+        track, field = self._track(), self._pose_field()
+        if track is None or field is None:
+            return self
+        return eqx.tree_at(lambda o: getattr(o, field), self, track(t))
+
+    def velocity(self, t) -> Array | None:
+        """The solid's velocity (3,) m/s at time ``t`` s; None when it stands still."""
+        track = self._track()
+        if track is None:
+            return None
+        t = jnp.asarray(t, track.values.dtype)
+        return jax.jvp(track, (t,), (jnp.ones_like(t),))[1]
+
+    def signed_distance(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+        """Distance to the surface in m at time ``t`` s, negative inside; ``x`` has shape
+        (..., 3)."""
+        return jnp.vectorize(self.at(t)._distance, signature="(3)->()")(jnp.asarray(x))
+
+    def distance_and_gradient(self, x: Float[ArrayLike, "... 3"], t=0.0
                               ) -> tuple[Float[Array, "..."], Float[Array, "... 3"]]:
-        """The signed distance (...,) m and its gradient (..., 3), finite everywhere."""
-        return jnp.vectorize(jax.value_and_grad(self._distance),
+        """The signed distance (...,) m and its gradient (..., 3) at time ``t`` s, finite
+        everywhere."""
+        return jnp.vectorize(jax.value_and_grad(self.at(t)._distance),
                              signature="(3)->(),(3)")(jnp.asarray(x))
 
-    def outward_normal(self, x: Float[ArrayLike, "... 3"]) -> Float[Array, "... 3"]:
+    def outward_normal(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "... 3"]:
         """The outward unit normal (the distance's gradient, normalised), shape (..., 3);
         zero where the gradient vanishes (a sphere's centre)."""
-        return _direction(self.distance_and_gradient(x)[1])
+        return _direction(self.distance_and_gradient(x, t)[1])
 
     def extent(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Corners (lo, hi), each (3,) m, of a box that holds the solid (concrete values;
         None for an unbounded one, a plane): what pictures frame."""
         return None
 
-    def accelerations(self, x, v, h) -> tuple[Array, Array, Array]:
+    def accelerations(self, x, v, h, t=0.0) -> tuple[Array, Array, Array]:
         """Contact acceleration (m/s^2) of points given as components x, v (3-tuples of
-        arrays of shape S), for a step of h s."""
+        arrays of shape S), for a step of h s from time t s."""
         xs, vs = jnp.stack(x, -1), jnp.stack(v, -1)
-        d, g = self.distance_and_gradient(xs)
+        d, g = self.distance_and_gradient(xs, t)
+        u = self.velocity(t)
+        if u is not None:  # a moving solid: friction and damping see the relative velocity
+            vs = vs - u.reshape((1,) * (vs.ndim - 1) + (3,))
         a = contact_accelerations(self.contact, d, g, vs, h)
         return a[..., 0], a[..., 1], a[..., 2]
 
@@ -151,39 +207,42 @@ class PlaneObstacle(AbstractObstacle):
     (any length: it is normalised where it is used, so that it reads back from a scene
     file as written). The ground z = h is ``PlaneObstacle([0, 0, h], [0, 0, 1])``."""
 
-    point: Float[Array, "3"]
+    point: Float[Array, "3"] | Track
     normal: Float[Array, "3"]
     contact: Contact
 
     def __init__(self, point, normal=(0.0, 0.0, 1.0), contact: Contact | None = None):
-        self.point = as_float_array("PlaneObstacle.point", point, (3,))
+        self.point = _position("PlaneObstacle.point", point)
         self.normal = as_float_array("PlaneObstacle.normal", normal, (3,))
         check_nonzero_vectors("PlaneObstacle.normal", self.normal)
         self.contact = _contact("PlaneObstacle", contact)
 
+    def _pose_field(self):
+        return "point"
+
     def _distance(self, x):
-        return jnp.sum((x - self.point) * unit(self.normal))
+        return jnp.sum((x - _fixed(self.point)) * unit(self.normal))
 
 
 class SphereObstacle(AbstractObstacle):
     """A solid ball of ``radius`` (m) around ``centre`` (3,) m."""
 
-    centre: Float[Array, "3"]
+    centre: Float[Array, "3"] | Track
     radius: Float[Array, ""]
     contact: Contact
 
     def __init__(self, centre, radius, contact: Contact | None = None):
-        self.centre = as_float_array("SphereObstacle.centre", centre, (3,))
+        self.centre = _position("SphereObstacle.centre", centre)
         self.radius = as_float_array("SphereObstacle.radius", radius, ())
         check_positive("SphereObstacle.radius", self.radius)
         self.contact = _contact("SphereObstacle", contact)
 
     def _distance(self, x):
-        return safe_norm(x - self.centre) - self.radius
+        return safe_norm(x - _fixed(self.centre)) - self.radius
 
     def extent(self):
-        c, r = np.asarray(self.centre, float), float(self.radius)
-        return c - r, c + r
+        c, r = _keyframes(self.centre), float(self.radius)
+        return c.min(0) - r, c.max(0) + r
 
 
 class BoxObstacle(AbstractObstacle):
@@ -191,13 +250,13 @@ class BoxObstacle(AbstractObstacle):
     (3,) m, its edges and corners rounded with radius ``rounding`` m (0 for sharp ones,
     at most half the smallest size)."""
 
-    centre: Float[Array, "3"]
+    centre: Float[Array, "3"] | Track
     size: Float[Array, "3"]
     rounding: Float[Array, ""]
     contact: Contact
 
     def __init__(self, centre, size, rounding=0.0, contact: Contact | None = None):
-        self.centre = as_float_array("BoxObstacle.centre", centre, (3,))
+        self.centre = _position("BoxObstacle.centre", centre)
         self.size = as_float_array("BoxObstacle.size", size, (3,))
         self.rounding = as_float_array("BoxObstacle.rounding", rounding, ())
         check_positive("BoxObstacle.size", self.size)
@@ -210,25 +269,25 @@ class BoxObstacle(AbstractObstacle):
         self.contact = _contact("BoxObstacle", contact)
 
     def _distance(self, x):
-        q = jnp.abs(x - self.centre) - (0.5 * self.size - self.rounding)
+        q = jnp.abs(x - _fixed(self.centre)) - (0.5 * self.size - self.rounding)
         return _box_distance(q, self.rounding)
 
     def extent(self):
-        c, half = np.asarray(self.centre, float), 0.5 * np.asarray(self.size, float)
-        return c - half, c + half
+        c, half = _keyframes(self.centre), 0.5 * np.asarray(self.size, float)
+        return c.min(0) - half, c.max(0) + half
 
 
 class CylinderObstacle(AbstractObstacle):
     """A solid capped cylinder of ``radius`` (m) around the segment from ``centre`` (3,) m
     to ``centre + axis`` (``axis`` (3,) m gives direction and length), with flat caps."""
 
-    centre: Float[Array, "3"]
+    centre: Float[Array, "3"] | Track
     axis: Float[Array, "3"]
     radius: Float[Array, ""]
     contact: Contact
 
     def __init__(self, centre, axis, radius, contact: Contact | None = None):
-        self.centre = as_float_array("CylinderObstacle.centre", centre, (3,))
+        self.centre = _position("CylinderObstacle.centre", centre)
         self.axis = as_float_array("CylinderObstacle.axis", axis, (3,))
         self.radius = as_float_array("CylinderObstacle.radius", radius, ())
         check_nonzero_vectors("CylinderObstacle.axis", self.axis)
@@ -238,18 +297,17 @@ class CylinderObstacle(AbstractObstacle):
     def _distance(self, x):
         length = safe_norm(self.axis)
         a = self.axis / length
-        d = x - self.centre
+        d = x - _fixed(self.centre)
         s = jnp.sum(d * a)
         q = jnp.stack([safe_norm(d - s * a) - self.radius, jnp.abs(s - 0.5 * length)
                        - 0.5 * length])
         return _box_distance(q)
 
     def extent(self):
-        c, a, r = (np.asarray(self.centre, float), np.asarray(self.axis, float),
-                   float(self.radius))
+        c, a, r = _keyframes(self.centre), np.asarray(self.axis, float), float(self.radius)
         # a cap's disk reaches r sqrt(1 - a_i^2 / |a|^2) along axis i
         reach = r * np.sqrt(np.clip(1.0 - a**2 / np.sum(a**2), 0.0, 1.0))
-        return np.minimum(c, c + a) - reach, np.maximum(c, c + a) + reach
+        return (np.minimum(c, c + a).min(0) - reach, np.maximum(c, c + a).max(0) + reach)
 
 
 class Bin(AbstractObstacle):
@@ -267,7 +325,7 @@ class Bin(AbstractObstacle):
     The mouth is open: a point above the floor and inside ``radius`` is outside the solid.
     """
 
-    centre: Float[Array, "3"]
+    centre: Float[Array, "3"] | Track
     radius: Float[Array, ""]
     height: Float[Array, ""]
     thickness: Float[Array, ""]
@@ -276,7 +334,7 @@ class Bin(AbstractObstacle):
 
     def __init__(self, centre, radius, height, thickness=0.04, floor=None,
                  contact: Contact | None = None):
-        self.centre = as_float_array("Bin.centre", centre, (3,))
+        self.centre = _position("Bin.centre", centre)
         self.radius = as_float_array("Bin.radius", radius, ())
         self.height = as_float_array("Bin.height", height, ())
         self.thickness = as_float_array("Bin.thickness", thickness, ())
@@ -289,7 +347,7 @@ class Bin(AbstractObstacle):
         self.contact = _contact("Bin", contact)
 
     def _distance(self, x):
-        d = x - self.centre
+        d = x - _fixed(self.centre)
         rho = safe_norm(d[:2])
         outer = self.radius + self.thickness
         # each part is a rectangle in the (rho, z) half-plane; the union is their minimum
@@ -300,8 +358,8 @@ class Bin(AbstractObstacle):
         return jnp.minimum(_box_distance(wall), _box_distance(floor))
 
     def extent(self):
-        c, outer = np.asarray(self.centre, float), float(self.radius + self.thickness)
-        return c - [outer, outer, 0.0], c + [outer, outer, float(self.height)]
+        c, outer = _keyframes(self.centre), float(self.radius + self.thickness)
+        return c.min(0) - [outer, outer, 0.0], c.max(0) + [outer, outer, float(self.height)]
 
 
 def _dot2(v):
@@ -405,6 +463,9 @@ class MeshObstacle(AbstractObstacle):
                                  f"({len(bad)} such edges); pass closed=False for an open "
                                  "sheet")
         self.contact = _contact("MeshObstacle", contact)
+
+    def _pose_field(self):
+        return None  # its vertices place it; they are not keyframed
 
     def _distance(self, x):
         f = np.asarray(self.faces)

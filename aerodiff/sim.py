@@ -184,7 +184,7 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
             if ground is not None:
                 a = tuple(p + q for p, q in zip(a, ground.accelerations(xs, vs, h), strict=True))
             for obstacle in obstacles.values():
-                a = tuple(p + q for p, q in zip(a, obstacle.accelerations(xs, vs, h),
+                a = tuple(p + q for p, q in zip(a, obstacle.accelerations(xs, vs, h, t),
                                                 strict=True))
             v_new = body.velocity_update(xs, vs, a, h)
             new[name] = (tuple(xs[j] + h * v_new[j] for j in range(3)), v_new)

@@ -253,6 +253,29 @@ def test_a_resting_particle_moves_with_the_obstacle():
     np.testing.assert_allclose(float(slope), 1.0, atol=0.02)
 
 
+def test_a_lifting_box_carries_and_a_moving_belt_drags_what_rests_on_them():
+    """Keyframed positions: the contact sees velocities relative to the solid. On a belt
+    moving at u a particle at rest slips at friction's deceleration mu g until it moves
+    with the belt, lagging u^2 / (2 mu g) behind it."""
+    lift = BoxObstacle(ad.Track([0.0, 1.0], [[0.0, 0.0, 0.5], [0.0, 0.0, 0.7]]),
+                       [0.4, 0.4, 1.0])
+    u, mu = 0.5, float(CONTACT.friction)
+    belt = BoxObstacle(ad.Track([0.0, 1.0], [[2.0, 0.0, 0.5], [2.0 + u, 0.0, 0.5]]),
+                       [2.0, 0.4, 1.0])
+    x0 = np.array([[0.0, 0.0, 1.0 + D_REST], [2.0, 0.0, 1.0 + D_REST]])
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles(x0, drag=0.0)},
+                     obstacles={"lift": lift, "belt": belt})
+    traj = ad.simulate(scene, 0.5, 0.01, substeps=stable_substeps(scene, 0.01), save_every=50)
+    x, v = (np.asarray(a[-1], np.float64) for a in (traj["p"].positions,
+                                                     traj["p"].velocities))
+    np.testing.assert_allclose(x[0], [0.0, 0.0, 1.1 + D_REST], atol=2e-4)  # lifted 0.1 m
+    np.testing.assert_allclose(v[:, :], [[0.0, 0.0, 0.2], [u, 0.0, 0.0]], atol=1e-3)
+    np.testing.assert_allclose(x[1, 0], 2.0 + 0.5 * u - u**2 / (2 * mu * G), atol=1e-3)
+    np.testing.assert_allclose(_sd(lift.at(0.5), [[0.0, 0.0, 2.0]]), [0.9], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(lift.velocity(0.5)), [0.0, 0.0, 0.2], atol=1e-6)
+
+
 # ---------------------------------------------------------------- nothing passes through
 
 
@@ -384,6 +407,8 @@ def test_obstacle_parameters_are_free_by_dotted_names():
     (lambda: Bin([0, 0, 0], 1.0, 1.0, floor=1.0), "Bin.floor"),
     (lambda: Bin([0, 0], 1.0, 1.0), r"Bin.centre must have shape \(3,\)"),
     (lambda: BoxObstacle([0, 0, 0], [1, 1, 1], rounding=0.6), "BoxObstacle.rounding"),
+    (lambda: BoxObstacle(ad.Track([0.0], [[0.0, 0.0]]), [1, 1, 1]),
+     r"BoxObstacle.centre as a Track must have values of shape \(M, 3\)"),
     (lambda: CylinderObstacle([0, 0, 0], [0, 0, 0], 1.0), "CylinderObstacle.axis"),
     (lambda: MeshObstacle(TETRA_V, [[0, 1, 4]]), "MeshObstacle.faces must index"),
     (lambda: MeshObstacle(TETRA_V, [[0, 1, 1]]), r"MeshObstacle.faces\[0\] is a degenerate"),
@@ -403,7 +428,8 @@ def test_bad_input_is_refused_by_name(make, match):
 
 def _every_kind():
     return {"wall": PlaneObstacle([0.0, 0.0, 0.1], [0.0, 1.0, 1.0]),
-            "ball": SphereObstacle([1.0, 1.0, 1.0], 0.3),
+            "ball": SphereObstacle(ad.Track([0.0, 1.0], [[1.0, 1.0, 1.0], [1.0, 2.0, 1.0]]),
+                                   0.3),
             "box": BoxObstacle([0.0, 0.0, 0.0], [1.0, 2.0, 3.0], 0.1),
             "post": CylinderObstacle([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.2),
             "bin": Bin([4.0, 0.0, 0.0], 0.5, 0.6, floor=0.03),

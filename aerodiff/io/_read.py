@@ -274,7 +274,8 @@ def _ground(at: Where, table) -> Ground:
 
 def _obstacle(source: str, name: str, table) -> AbstractObstacle:
     """``[obstacles.NAME]``: its ``kind`` (plane, sphere, box, cylinder, bin, mesh), the
-    class's arguments and an optional ``contact`` table of :class:`Contact`'s."""
+    class's arguments (a position may be a track table) and an optional ``contact`` table
+    of :class:`Contact`'s."""
     at = _kinded_table(source, f"obstacles.{name}", table)
     kind = read_kind(at, table, OBSTACLE_KINDS, "obstacle")
     cls = OBSTACLE_KINDS[kind]
@@ -301,6 +302,8 @@ def _obstacle(source: str, name: str, table) -> AbstractObstacle:
             if not np.array_equal(faces, np.round(faces)):
                 raise at.error(key, f"expected integer vertex indices, got {show(value)}")
             kwargs[key] = faces.astype(np.int64)
+        elif key in ("centre", "point"):  # a position: numbers or a track table
+            kwargs[key] = read_value(at, key, value, OBSTACLE_WHAT[key])
         else:
             kwargs[key] = read_numbers(at, key, value, OBSTACLE_WHAT.get(key, "a number"))
     try:

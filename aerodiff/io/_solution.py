@@ -66,7 +66,7 @@ def _write_flow(spec: dict, scene: Scene, old: Scene) -> None:
                 for f, v in _changed(value, old.obstacles[name].contact):
                     contact[f] = number_data(v)
             else:
-                table[field] = number_data(value)
+                table[field] = encode_value(value, table.get(field))
     if not bool(eqx.tree_equal(scene.gravity, old.gravity)):
         spec["gravity"] = encode_value(scene.gravity)
 

@@ -239,7 +239,7 @@ def _obstacle_table(where: str, obstacle) -> dict[str, Any]:
             if contact:
                 table[key] = contact
         else:
-            table[key] = number_data(value)
+            table[key] = encode_value(value)  # numbers, or a track table for a position
     return table
 
 
