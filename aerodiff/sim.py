@@ -140,9 +140,8 @@ def _as_one_vector(tree):
     captured array gets its own cotangent accumulator in the backward loop, which
     XLA:CPU's thunk scheduler overlaps poorly on two threads (value+gradient 1.16x slower on
     the peers' benchmark; with one vector, one accumulator and the slices fuse away).
-    ``jax.flatten_util.ravel_pytree`` keeps the same books, but with its unravel (a split)
-    the peers' value+gradient took 300-402 ms against 277-305 ms with these static slices
-    (four fresh processes each, interleaved), so they stay.
+    Static slices rather than ``jax.flatten_util.ravel_pytree``, whose unravel (a split)
+    made that value+gradient slower (figures in benchmarks/README.md).
     """
     arrays, static = eqx.partition(tree, eqx.is_inexact_array)
     leaves, treedef = jax.tree.flatten(arrays)
