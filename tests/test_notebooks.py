@@ -1,4 +1,5 @@
-"""The design notebooks run top to bottom (small sizes) and are committed without outputs."""
+"""The design notebooks run top to bottom (small sizes), and are stored with the outputs of
+one full-size run (``python notebooks/regenerate.py``), modest in size."""
 
 import os
 import pathlib
@@ -19,13 +20,33 @@ def test_the_notebooks_are_found():
     assert NOTEBOOKS, "no notebooks/*.ipynb found"
 
 
+MAX_NOTEBOOK_KB = 500  # a notebook file with its outputs (01, four streamline plots: 400)
+MAX_FIGURE_KB = 120  # one inline figure (regenerate.py draws JPEGs at 80 dpi)
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_committed_without_outputs(path):
+def test_stored_with_the_outputs_of_one_run(path):
+    """Every code cell ran, in order, in one run (notebooks/regenerate.py), without an error;
+    the outputs are small: modest figures, no animation or video, no timings."""
+    import base64
+
     nb = nbformat.read(path, as_version=4)
-    for i, cell in enumerate(nb.cells):
-        if cell.cell_type == "code":
-            assert cell.outputs == [], f"{path.name} cell {i} has outputs: strip them"
-            assert cell.execution_count is None, f"{path.name} cell {i} has an execution count"
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    counts = [c.execution_count for c in code]
+    assert counts == list(range(1, len(code) + 1)), (
+        f"{path.name}: not run top to bottom in one run: python notebooks/regenerate.py")
+    assert any(c.outputs for c in code), f"{path.name}: stored without outputs"
+    for i, cell in enumerate(code):
+        assert "execution" not in cell.metadata, f"{path.name}: code cell {i}: timings stored"
+        for out in cell.outputs:
+            assert out.output_type != "error", f"{path.name}: code cell {i} raised"
+            data = out.get("data", {})
+            assert not {"image/gif", "video/mp4", "text/html"} & set(data), (
+                f"{path.name}: code cell {i}: an animation or HTML embedded")
+            for mime in {"image/png", "image/jpeg"} & set(data):
+                kb = len(base64.b64decode(data[mime])) / 1024
+                assert kb <= MAX_FIGURE_KB, f"{path.name}: code cell {i}: a {kb:.0f} KB figure"
+    assert path.stat().st_size <= MAX_NOTEBOOK_KB * 1024, f"{path.name}: too big"
 
 
 @pytest.fixture(scope="module")
