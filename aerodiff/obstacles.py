@@ -362,41 +362,56 @@ class Bin(AbstractObstacle):
         return c.min(0) - [outer, outer, 0.0], c.max(0) + [outer, outer, float(self.height)]
 
 
-def _dot2(v):
-    return jnp.sum(v * v, -1)
+# Vectors as component 3-tuples of arrays that broadcast against each other: the mesh's
+# distances pair every point with every triangle, and written on (..., 3) arrays (cross
+# products, sums over the last axis) XLA:CPU ran them 240x slower (0.21 s against 0.85 ms
+# for 1,000 points and 200 triangles).
+
+
+def _sub(u, v):
+    return u[0] - v[0], u[1] - v[1], u[2] - v[2]
+
+
+def _dot(u, v):
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+def _cross(u, v):
+    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
 
 
 def _triangle_distance2(p, a, b, c):
-    """Squared distances (F,) from the point p (3,) to triangles a, b, c (F, 3) each.
+    """Squared distances from points p to triangles a, b, c (component tuples whose arrays
+    broadcast: (P, 1) against (1, F) pairs every point with every triangle).
 
     Inside a triangle's prism the distance is to its plane, else to the nearest edge
     (Quilez's formulation: every branch is finite, so ``jnp.where`` differentiates safely).
     """
-    p = p[None, :]
-    ba, pa, cb, pb, ac, pc = b - a, p - a, c - b, p - b, a - c, p - c
-    nor = jnp.cross(ba, ac)
+    ba, cb, ac = _sub(b, a), _sub(c, b), _sub(a, c)
+    pa, pb, pc = _sub(p, a), _sub(p, b), _sub(p, c)
+    nor = _cross(ba, ac)
 
     def edge(e, q):
-        t = jnp.clip(jnp.sum(e * q, -1) / _dot2(e), 0.0, 1.0)
-        return _dot2(e * t[:, None] - q)
+        t = jnp.clip(_dot(e, q) / _dot(e, e), 0.0, 1.0)
+        r = (e[0] * t - q[0], e[1] * t - q[1], e[2] * t - q[2])
+        return _dot(r, r)
 
-    inside = (jnp.sign(jnp.sum(jnp.cross(ba, nor) * pa, -1))
-              + jnp.sign(jnp.sum(jnp.cross(cb, nor) * pb, -1))
-              + jnp.sign(jnp.sum(jnp.cross(ac, nor) * pc, -1))) >= 2.0
+    inside = (jnp.sign(_dot(_cross(ba, nor), pa)) + jnp.sign(_dot(_cross(cb, nor), pb))
+              + jnp.sign(_dot(_cross(ac, nor), pc))) >= 2.0
     to_edges = jnp.minimum(jnp.minimum(edge(ba, pa), edge(cb, pb)), edge(ac, pc))
-    to_plane = jnp.sum(nor * pa, -1) ** 2 / _dot2(nor)
+    to_plane = _dot(nor, pa) ** 2 / _dot(nor, nor)
     return jnp.where(inside, to_plane, to_edges)
 
 
 def _winding_number(p, a, b, c):
-    """The generalised winding number of triangles a, b, c (F, 3) around p (3,): +-1 inside
-    a closed mesh, 0 outside (van Oosterom and Strackee's solid angle per triangle)."""
-    a, b, c = a - p[None, :], b - p[None, :], c - p[None, :]
-    la, lb, lc = safe_norm(a), safe_norm(b), safe_norm(c)
-    num = jnp.sum(a * jnp.cross(b, c), -1)
-    den = (la * lb * lc + jnp.sum(a * b, -1) * lc + jnp.sum(b * c, -1) * la
-           + jnp.sum(c * a, -1) * lb)
-    return jnp.sum(2.0 * jnp.arctan2(num, den)) / (4.0 * jnp.pi)
+    """The generalised winding number around points p of triangles a, b, c (component
+    tuples, (P, 1) against (1, F)), summed over the triangles: (P,), +-1 inside a closed
+    mesh, 0 outside (van Oosterom and Strackee's solid angle per triangle). Values only."""
+    a, b, c = _sub(a, p), _sub(b, p), _sub(c, p)
+    la, lb, lc = (jnp.sqrt(_dot(u, u)) for u in (a, b, c))
+    num = _dot(a, _cross(b, c))
+    den = la * lb * lc + _dot(a, b) * lc + _dot(b, c) * la + _dot(c, a) * lb
+    return jnp.sum(2.0 * jnp.arctan2(num, den), axis=1) / (4.0 * jnp.pi)
 
 
 class MeshObstacle(AbstractObstacle):
@@ -467,17 +482,39 @@ class MeshObstacle(AbstractObstacle):
     def _pose_field(self):
         return None  # its vertices place it; they are not keyframed
 
-    def _distance(self, x):
+    def _distances(self, x):
+        """Signed distances (...,) of points x (..., 3), m."""
+        shape = x.shape[:-1]
+        p = x.reshape(-1, 3)
         f = np.asarray(self.faces)
-        a, b, c = self.vertices[f[:, 0]], self.vertices[f[:, 1]], self.vertices[f[:, 2]]
-        d2 = jnp.min(_triangle_distance2(x, a, b, c))
+        tri = [self.vertices[f[:, i]] for i in range(3)]  # (F, 3) each
+        # the nearest triangle of each point, by a search over all of them that is only
+        # evaluated (no derivative of the (P, F) pairs is taken): the distance to the one
+        # found carries the derivatives, in the points and its vertices
+        fixed = jax.lax.stop_gradient((p, tri))
+        columns = tuple(fixed[0][:, i:i + 1] for i in range(3))
+        rows = [tuple(v[None, :, i] for i in range(3)) for v in fixed[1]]
+        nearest = jnp.argmin(_triangle_distance2(columns, *rows), axis=1)
+        picked = [tuple(v[nearest, i] for i in range(3)) for v in tri]
         # the guarded root: its gradient is finite (zero) on the mid-surface itself
-        dist = _safe_sqrt(d2)
-        if self.closed:
-            # the sign only: it is piecewise constant, and its derivative is not wanted
-            w = jax.lax.stop_gradient(_winding_number(x, a, b, c))
-            dist = jnp.where(jnp.abs(w) > 0.5, -dist, dist)
-        return dist - 0.5 * self.thickness
+        dist = _safe_sqrt(_triangle_distance2(tuple(p[:, i] for i in range(3)), *picked))
+        if self.closed:  # the sign: piecewise constant, its derivative not wanted
+            dist = jnp.where(jnp.abs(_winding_number(columns, *rows)) > 0.5, -dist, dist)
+        return (dist - 0.5 * self.thickness).reshape(shape)
+
+    def _distance(self, x):
+        return self._distances(x)
+
+    def signed_distance(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+        """Distance to the surface in m, negative inside; ``x`` has shape (..., 3)."""
+        return self._distances(jnp.asarray(x))
+
+    def distance_and_gradient(self, x: Float[ArrayLike, "... 3"], t=0.0
+                              ) -> tuple[Float[Array, "..."], Float[Array, "... 3"]]:
+        """The signed distance (...,) m and its gradient (..., 3), finite everywhere."""
+        # each distance depends on its own point only: one pull-back gives every gradient
+        d, pullback = jax.vjp(self._distances, jnp.asarray(x))
+        return d, pullback(jnp.ones_like(d))[0]
 
     def extent(self):
         v, half = np.asarray(self.vertices, float), 0.5 * float(self.thickness)
