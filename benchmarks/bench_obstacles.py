@@ -1,0 +1,226 @@
+"""Solid obstacles (issue 15): what their contact costs and whether anything passes through.
+
+    python benchmarks/bench_obstacles.py            # 100 leaves, 10,000 particles, 1,000 shots
+    python benchmarks/bench_obstacles.py --quick    # 20 leaves, 1,000 particles, 100 shots
+
+- ``bin``: the cyclone bin (``aerodiff.scenes.get("cyclone_bin")``, its leaves) with and
+  without a solid open-top bin under its mouth (``Bin([0, 0, 0], 0.3, 0.9)``), forward over
+  ``--t1`` s and value+gradient (mean squared distance of the final centroids from the
+  mouth's centre, w.r.t. the flow's float leaves) over ``--vg-t1`` s, both at the substeps
+  the stability check chooses for the scene with the bin (so the ratio is the cost per
+  step); the substeps each scene would need are recorded too.
+- ``mesh``: ``--particles`` particles falling through a wind onto a 200-triangle wavy sheet
+  (a 10 x 10 grid of quads), with and without it, per step.
+- ``crossings``: ``--shots`` particles per shape and speed (1, 3, 10 m/s; a quarter
+  head-on, the rest up to 75 degrees off the normal) fired at both faces of the bin's wall,
+  its floor from both sides, and an open pyramid's faces, edges, apex and rim, every step
+  saved, at the substeps the check chooses; a crossing is a particle that changes side of
+  a wall's mid-surface between two saved steps within the wall's extent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import _common as C
+import numpy as np
+
+DT = 1 / 240
+SPEEDS = (1.0, 3.0, 10.0)
+
+
+def bin_scenes(n: int):
+    import equinox as eqx
+
+    import aerodiff as ad
+
+    scene, _ = ad.scenes.get("cyclone_bin", n=n)
+    with_bin = eqx.tree_at(lambda s: s.obstacles, scene,
+                           {"bin": ad.Bin([0.0, 0.0, 0.0], radius=0.3, height=0.9)})
+    return scene, with_bin
+
+
+def timed_pair(scenes: dict, t1: float, substeps: int, repeats: int, vg_t1: float | None,
+               target) -> dict:
+    """Forward (and value+gradient) of each scene at the same substeps, interleaved."""
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    import aerodiff as ad
+
+    out = {}
+    for name, scene in scenes.items():
+        group = next(iter(scene.bodies))
+
+        def forward(scene=scene, group=group):
+            traj = ad.simulate(scene, t1, DT, substeps=substeps, save_every=4,
+                               check_stability=False, throw=False)
+            return jax.block_until_ready(traj[group].centroids)
+
+        row = {"substeps_used": substeps,
+               "substeps_needed": ad.scenes.stable_substeps(scene, DT)}
+        fwd = C.time_calls(forward, repeats)
+        row.update(forward_median_s=fwd["median_s"], forward_compile_s=fwd["compile_s"],
+                   background_cores=fwd["background_cores"])
+        if vg_t1 is not None:
+            @eqx.filter_jit
+            @eqx.filter_value_and_grad
+            def loss(flow, scene=scene, group=group):
+                s = eqx.tree_at(lambda s: s.flow, scene, flow)
+                c = ad.simulate(s, vg_t1, DT, substeps=substeps, save_every=4,
+                                check_stability=False, throw=False)[group].centroids[-1]
+                return jnp.mean(jnp.sum((c - jnp.asarray(target)) ** 2, -1))
+
+            vg = C.time_calls(lambda loss=loss, scene=scene: jax.block_until_ready(
+                loss(scene.flow)), repeats)
+            row.update(vg_median_s=vg["median_s"], vg_compile_s=vg["compile_s"])
+        out[name] = row
+    plain, solid = (out[name] for name in scenes)
+    solid["forward_ratio"] = solid["forward_median_s"] / plain["forward_median_s"]
+    if vg_t1 is not None:
+        solid["vg_ratio"] = solid["vg_median_s"] / plain["vg_median_s"]
+    return out
+
+
+def wavy_sheet(n_quads: int = 10):
+    """A 2 m x 2 m sheet at z = 0.5 m with 0.1 m waves: 2 n^2 triangles."""
+    import aerodiff as ad
+
+    u = np.linspace(-1.0, 1.0, n_quads + 1)
+    xx, yy = np.meshgrid(u, u, indexing="ij")
+    zz = 0.5 + 0.1 * np.sin(2.0 * xx) * np.cos(3.0 * yy)
+    vertices = np.stack([xx, yy, zz], -1).reshape(-1, 3)
+    faces = []
+    for i in range(n_quads):
+        for j in range(n_quads):
+            a, b = i * (n_quads + 1) + j, (i + 1) * (n_quads + 1) + j
+            faces += [[a, b, b + 1], [a, b + 1, a + 1]]
+    return ad.MeshObstacle(vertices, faces)
+
+
+def mesh_scenes(n: int):
+    import aerodiff as ad
+
+    rng = np.random.default_rng(0)
+    x0 = rng.uniform([-1.0, -1.0, 0.7], [1.0, 1.0, 1.5], (n, 3))
+    flow = ad.Flow(wind=ad.Uniform([0.5, 0.0, 0.0]))
+    body = {"dust": ad.Particles(x0)}
+    return (ad.Scene(flow, body),
+            ad.Scene(flow, body, obstacles={"sheet": wavy_sheet()}))
+
+
+def _fire(rng, n, targets, normals, speed, spread=1.3):
+    t = np.asarray(targets, float)[np.arange(n) % len(targets)]
+    nrm = np.asarray(normals, float)[np.arange(n) % len(normals)]
+    tilt = rng.normal(size=(n, 3))
+    tilt -= np.sum(tilt * nrm, -1, keepdims=True) * nrm
+    tilt /= np.linalg.norm(tilt, axis=-1, keepdims=True)
+    angle = rng.uniform(0.0, spread, n)
+    angle[: n // 4] = 0.0
+    d = -np.cos(angle)[:, None] * nrm + np.sin(angle)[:, None] * tilt
+    return t - 0.1 * d, speed * d
+
+
+def crossings(shots: int) -> dict:
+    """Crossings per shape and speed (see the module docstring)."""
+    import jax.numpy as jnp
+
+    import aerodiff as ad
+
+    wall = ad.Bin([0.0, 0.0, 0.0], radius=0.5, height=0.6, thickness=0.04)
+    pyramid_v = np.array([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0],
+                          [-0.5, 0.5, 0.0], [0.0, 0.0, 0.3]])
+    pyramid = ad.MeshObstacle(pyramid_v, [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]])
+    corners, apex = pyramid_v[:4], pyramid_v[4]
+    ridges = 0.5 * (corners + apex)
+    targets = np.concatenate([apex[None], corners, ridges,
+                              0.5 * (corners + np.roll(corners, -1, 0)),
+                              (corners + np.roll(corners, -1, 0) + apex) / 3])
+    normals = np.asarray(pyramid.outward_normal(jnp.asarray(targets + [0, 0, 1e-3])), float)
+    normals[5:9] = (ridges + [0, 0, 0.3]) / np.linalg.norm(ridges + [0, 0, 0.3], axis=-1,
+                                                            keepdims=True)
+    out = {}
+    for speed in SPEEDS:
+        rng = np.random.default_rng(int(speed))
+        th = rng.uniform(0, 2 * np.pi, shots)
+        z = rng.uniform(0.1, 0.5, shots)
+        radial = np.stack([np.cos(th), np.sin(th), 0 * th], -1)
+        ring = lambda r, z=z, th=th: np.stack([r * np.cos(th), r * np.sin(th), z], -1)  # noqa: E731
+        floor = np.stack([0.3 * np.cos(th), 0.3 * np.sin(th), 0.04 + 0 * th], -1)
+        up = np.array([[0.0, 0.0, 1.0]])
+        sets = {"bin wall, inner face": (wall, _fire(rng, shots, ring(0.5), -radial, speed)),
+                "bin wall, outer face": (wall, _fire(rng, shots, ring(0.54), radial, speed)),
+                "bin floor, from above": (wall, _fire(rng, shots, floor, up, speed)),
+                "bin floor, from below": (wall, _fire(rng, shots, floor * [1, 1, 0], -up,
+                                                      speed)),
+                "mesh, outside": (pyramid, _fire(rng, shots, targets, normals, speed)),
+                "mesh, inside": (pyramid, _fire(rng, shots, targets, -normals, speed))}
+        for name, (obstacle, (x0, v0)) in sets.items():
+            scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                             {"p": ad.Particles(x0, v0, drag=0.0)}, obstacles={"it": obstacle})
+            substeps = ad.scenes.stable_substeps(scene, 0.002)
+            x = np.asarray(ad.simulate(scene, 0.15, 0.002, substeps=substeps)["p"].positions,
+                           float)
+            if obstacle is wall:
+                rho, h = np.hypot(x[..., 0], x[..., 1]), x[..., 2]
+                side, within = rho < 0.52, (h > 0.0) & (h < 0.6)
+                below, under = h < 0.02, rho < 0.5
+                crossed = (np.any((side[1:] != side[:-1]) & within[1:] & within[:-1], 0)
+                           | np.any((below[1:] != below[:-1]) & under[1:] & under[:-1], 0))
+            else:
+                cheb = np.maximum(np.abs(x[..., 0]), np.abs(x[..., 1]))
+                above, over = x[..., 2] > 0.3 * (1.0 - 2.0 * cheb), cheb < 0.5
+                crossed = np.any((above[1:] != above[:-1]) & over[1:] & over[:-1], 0)
+            out.setdefault(name, {})[f"{speed:g} m/s"] = {
+                "shots": shots, "crossings": int(np.sum(crossed)), "substeps": substeps}
+            C.log(f"  {name} at {speed:g} m/s: {int(np.sum(crossed))} of {shots} crossed")
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--leaves", type=int, default=100)
+    ap.add_argument("--particles", type=int, default=10_000)
+    ap.add_argument("--shots", type=int, default=1000, help="per shape and speed")
+    ap.add_argument("--t1", type=float, default=4.0)
+    ap.add_argument("--vg-t1", type=float, default=1.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--skip", default="", help="comma list of: bin, mesh, crossings")
+    ap.add_argument("--quick", action="store_true",
+                    help="20 leaves, 1,000 particles, 100 shots, 0.25 s")
+    ap.add_argument("--out", help="also write the JSON here")
+    a = ap.parse_args()
+    if a.quick:
+        a.leaves, a.particles, a.shots, a.t1, a.vg_t1, a.repeats = 20, 1000, 100, 0.25, 0.1, 1
+    skip = set(filter(None, a.skip.split(",")))
+    res = {"benchmark": "bench_obstacles", "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+           "machine": C.machine(), "dt": DT, "quick": a.quick}
+    if "bin" not in skip:
+        import aerodiff as ad
+
+        plain, with_bin = bin_scenes(a.leaves)
+        substeps = ad.scenes.stable_substeps(with_bin, DT)
+        C.log(f"cyclone bin, {a.leaves} leaves, {substeps} substeps")
+        res["bin"] = timed_pair({"without": plain, "with_bin": with_bin}, a.t1, substeps,
+                                a.repeats, a.vg_t1, [0.0, 0.0, 0.9])
+        C.log(f"  forward {res['bin']['with_bin']['forward_ratio']:.2f}x, value+gradient "
+              f"{res['bin']['with_bin']['vg_ratio']:.2f}x")
+    if "mesh" not in skip:
+        import aerodiff as ad
+
+        plain, with_mesh = mesh_scenes(a.particles)
+        substeps = ad.scenes.stable_substeps(with_mesh, DT)
+        C.log(f"{a.particles} particles, a 200-triangle sheet, {substeps} substeps")
+        res["mesh"] = timed_pair({"without": plain, "with_mesh": with_mesh}, a.t1, substeps,
+                                 a.repeats, None, None)
+        C.log(f"  forward {res['mesh']['with_mesh']['forward_ratio']:.2f}x")
+    if "crossings" not in skip:
+        C.log(f"crossings, {a.shots} shots per shape and speed")
+        res["crossings"] = crossings(a.shots)
+    C.print_json(res, a.out)
+
+
+if __name__ == "__main__":
+    main()
