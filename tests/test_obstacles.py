@@ -145,9 +145,11 @@ def _point_derivatives(shape, pts, dx, eps):
     """The distance's gradient (P, 3) at ``pts`` (P, 3), its projection on the directions
     ``dx`` (P, 3) and the central difference along them with step ``eps`` (one traced
     program per shape: compiling is most of these tests' time)."""
-    _, g = shape.distance_and_gradient(pts)
-    fd = jax.vmap(lambda h: shape.signed_distance(pts + h * dx))(jnp.array([eps, -eps]))
-    return g, jnp.sum(g * dx, -1), (fd[0] - fd[1]) / (2 * eps)
+    # one evaluation of the points and their shifts: one traced program
+    n = pts.shape[0]
+    d, g = shape.distance_and_gradient(jnp.concatenate([pts, pts + eps * dx, pts - eps * dx]))
+    g = g[:n]
+    return g, jnp.sum(g * dx, -1), (d[n:2 * n] - d[2 * n:]) / (2 * eps)
 
 
 @eqx.filter_jit
