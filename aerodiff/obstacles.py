@@ -311,15 +311,17 @@ class CylinderObstacle(AbstractObstacle):
 
 
 class Bin(AbstractObstacle):
-    """An open-top round bin standing upright: a cylindrical wall and a floor.
+    """An open-top bin standing upright: a wall round (cylindrical) or square and a floor.
 
     Arguments:
         centre: the centre of the floor's underside, (3,) m.
-        radius: the inner radius of the wall (the mouth's), m.
+        radius: the inner radius of the wall (the mouth's), m; a square bin's inner half
+            width (its sides along x and y).
         height: from the floor's underside to the rim, m.
         thickness: of the wall, m (outward from ``radius``); default 4 cm (see the module
             docstring: more than twice the deepest a point sinks).
         floor: thickness of the floor, m; default ``thickness``.
+        shape: ``"round"`` (default) or ``"square"``.
         contact: the :class:`Contact`; default ``Contact()``.
 
     The mouth is open: a point above the floor and inside ``radius`` is outside the solid.
@@ -331,9 +333,13 @@ class Bin(AbstractObstacle):
     thickness: Float[Array, ""]
     floor: Float[Array, ""]
     contact: Contact
+    shape: str = eqx.field(static=True)
 
     def __init__(self, centre, radius, height, thickness=0.04, floor=None,
-                 contact: Contact | None = None):
+                 shape: str = "round", contact: Contact | None = None):
+        if shape not in ("round", "square"):
+            raise ValueError(f"Bin.shape must be 'round' or 'square', got {shape!r}")
+        self.shape = shape
         self.centre = _position("Bin.centre", centre)
         self.radius = as_float_array("Bin.radius", radius, ())
         self.height = as_float_array("Bin.height", height, ())
@@ -348,13 +354,22 @@ class Bin(AbstractObstacle):
 
     def _distance(self, x):
         d = x - _fixed(self.centre)
-        rho = safe_norm(d[:2])
         outer = self.radius + self.thickness
+        up_wall = jnp.abs(d[2] - 0.5 * self.height) - 0.5 * self.height
+        up_floor = jnp.abs(d[2] - 0.5 * self.floor) - 0.5 * self.floor
+        if self.shape == "square":
+            # the wall's plan is a square frame, the outer square less the inner one (exact
+            # in 2D), extruded over the height; the floor a box
+            q = jnp.abs(d[:2])
+            frame = jnp.maximum(_box_distance(q - outer), -_box_distance(q - self.radius))
+            wall = jnp.stack([frame, up_wall])
+            return jnp.minimum(_box_distance(wall),
+                               _box_distance(jnp.concatenate([q - outer, up_floor[None]])))
+        rho = safe_norm(d[:2])
         # each part is a rectangle in the (rho, z) half-plane; the union is their minimum
         wall = jnp.stack([jnp.abs(rho - self.radius - 0.5 * self.thickness)
-                          - 0.5 * self.thickness,
-                          jnp.abs(d[2] - 0.5 * self.height) - 0.5 * self.height])
-        floor = jnp.stack([rho - outer, jnp.abs(d[2] - 0.5 * self.floor) - 0.5 * self.floor])
+                          - 0.5 * self.thickness, up_wall])
+        floor = jnp.stack([rho - outer, up_floor])
         return jnp.minimum(_box_distance(wall), _box_distance(floor))
 
     def extent(self):

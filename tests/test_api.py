@@ -32,8 +32,8 @@ SIGNATURES = {
         "'str | None' = None)"
     ),
     'aerodiff.Bin': (
-        "(centre, radius, height, thickness=0.04, floor=None, contact: 'Contact | "
-        "None' = None)"
+        "(centre, radius, height, thickness=0.04, floor=None, shape: 'str' = "
+        "'round', contact: 'Contact | None' = None)"
     ),
     'aerodiff.Box': '(lo, hi)',
     'aerodiff.BoxObstacle': "(centre, size, rounding=0.0, contact: 'Contact | None' = None)",

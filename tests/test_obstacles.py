@@ -91,6 +91,17 @@ def test_bin_distances_inside_outside_in_the_wall_and_at_the_mouth():
     np.testing.assert_allclose(_sd(BIN, pts), want, rtol=1e-5, atol=1e-6)
 
 
+def test_a_square_bin_is_a_square_frame_on_a_floor():
+    square = Bin([0.0, 0.0, 0.0], radius=0.5, height=0.6, thickness=0.04, shape="square")
+    pts = [[0.2, 0.1, 0.3],  # in the cavity: 0.26 above the floor
+           [0.52, 0.0, 0.3],  # in the wall, at its middle
+           [0.64, 0.64, 0.3],  # off the outer corner, diagonally
+           [0.0, 0.0, 0.9],  # above the mouth: to the nearest point of the rim's inner edge
+           [0.64, 0.0, -0.1]]  # below and beside the floor's edge
+    want = [0.26, -0.02, np.hypot(0.1, 0.1), np.hypot(0.5, 0.3), np.hypot(0.1, 0.1)]
+    np.testing.assert_allclose(_sd(square, pts), want, rtol=1e-5, atol=1e-6)
+
+
 def test_open_mesh_distance_to_a_triangles_face_edge_and_vertex():
     mesh = MeshObstacle([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [[0, 1, 2]],
                         thickness=0.1)
@@ -408,6 +419,7 @@ def test_obstacle_parameters_are_free_by_dotted_names():
     (lambda: Bin([0, 0, 0], -1.0, 1.0), "Bin.radius must be positive"),
     (lambda: Bin([0, 0, 0], 1.0, 1.0, floor=1.0), "Bin.floor"),
     (lambda: Bin([0, 0], 1.0, 1.0), r"Bin.centre must have shape \(3,\)"),
+    (lambda: Bin([0, 0, 0], 1.0, 1.0, shape="oval"), "Bin.shape must be 'round' or 'square'"),
     (lambda: BoxObstacle([0, 0, 0], [1, 1, 1], rounding=0.6), "BoxObstacle.rounding"),
     (lambda: BoxObstacle(ad.Track([0.0], [[0.0, 0.0]]), [1, 1, 1]),
      r"BoxObstacle.centre as a Track must have values of shape \(M, 3\)"),
@@ -435,6 +447,7 @@ def _every_kind():
             "box": BoxObstacle([0.0, 0.0, 0.0], [1.0, 2.0, 3.0], 0.1),
             "post": CylinderObstacle([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.2),
             "bin": Bin([4.0, 0.0, 0.0], 0.5, 0.6, floor=0.03),
+            "crate": Bin([6.0, 0.0, 0.0], 0.5, 0.6, shape="square"),
             "slide": MeshObstacle(PYRAMID_V, PYRAMID_F, contact=Contact(friction=0.2)),
             "tetra": MeshObstacle(TETRA_V, TETRA_F, closed=True)}
 

@@ -297,6 +297,8 @@ def _obstacle(source: str, name: str, table) -> AbstractObstacle:
                 raise wrapped_error(at, e, "Contact", contact_params, key) from None
         elif key == "closed":
             kwargs[key] = read_boolean(at, key, value)
+        elif key == "shape":
+            kwargs[key] = read_string(at, key, value, ("round", "square"))
         elif key == "faces":
             faces = read_numbers(at, key, value, "a list of F [i, j, k] vertex indices")
             if not np.array_equal(faces, np.round(faces)):

@@ -230,6 +230,9 @@ def _obstacle_table(where: str, obstacle) -> dict[str, Any]:
         elif key == "closed":
             if value:
                 table[key] = True
+        elif key == "shape":
+            if value != "round":
+                table[key] = value
         elif key == "contact":
             default = Contact()
             contact = {f.name: number_data(getattr(value, f.name))
