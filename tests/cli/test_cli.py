@@ -237,6 +237,7 @@ def test_readme_animation_is_the_demo_s_and_small():
     frames = _gif_frames(gif)
     assert len(frames) == round(4.0 * cli.ANIMATION_FPS) + 1  # 4 s at the demo's rate
     assert np.abs(frames[-1] - frames[0]).max() > 0.2
+    assert frames[0].shape[1] >= 960
 
 
 # --- aerodiff solve scene.toml --------------------------------------------------------------
