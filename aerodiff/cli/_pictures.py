@@ -43,7 +43,8 @@ def write_animation(path: Path, traj: Trajectory, scene: Scene,
     frames = max(2, round(duration * (4.0 if small else ANIMATION_FPS)) + 1)
     say(f"writing {path} ({frames} frames) ...")
     plot.animate(traj, group, path, fps=ANIMATION_FPS, frames=frames, size=ANIMATION_SIZE,
-                 dpi=ANIMATION_DPI, projection="xz", targets=list(targets) or None,
+                 dpi=ANIMATION_DPI, projection="xz",
+                 targets=[*targets, *scene.obstacles.values()] or None,
                  ground=scene.ground, flow=scene.flow, min_leaf_px=8.0, progress=True)
 
 
@@ -61,6 +62,7 @@ def write_before_after(path: Path, problem: Problem, result: DesignResult, name:
     # the goals first: the first target of a group that is met or not colours its paths
     targets = [problem.targets[i] for i in shown] + [
         t for i, t in enumerate(problem.targets) if i not in shown]
+    drawn = [*targets, *scene.obstacles.values()]  # obstacles as solid sections
     marks = target_points(targets)
     c = np.concatenate([_centroids(trajs, scene), marks])
     lo, hi = (c.min(0) - 0.2, c.max(0) + 0.2) if c.size else (-np.ones(3), np.ones(3))
@@ -76,11 +78,11 @@ def write_before_after(path: Path, problem: Problem, result: DesignResult, name:
         for k in scene.bodies:
             plot.trajectories(traj, k, ax=axes[0, col], projection="xz", ground=scene.ground,
                               title=f"{when}: side view (x-z), {what} {met}",
-                              targets=targets, flow=flow)
+                              targets=drawn, flow=flow)
             plot.trajectories(traj, k, ax=axes[1, col], projection="xy", ground=None,
                               title="top view (x-y)" + ("" if to_scale[1] else
                                                         " (y stretched: not to scale)"),
-                              targets=targets, flow=flow, legend=False)
+                              targets=drawn, flow=flow, legend=False)
         for row, (a, b) in enumerate(((0, 2), (0, 1))):
             _limits(axes[row, col], lo[[a, b]], hi[[a, b]], bool(to_scale[row]))
         _legend_below(axes[0, col], float(heights[0]))
