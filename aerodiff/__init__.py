@@ -41,6 +41,7 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from .design import report as report
     from .design import solve as solve
     from .flow import AbstractPrimitive as AbstractPrimitive
+    from .flow import Deflected as Deflected
     from .flow import Flow as Flow
     from .flow import LineDoublet as LineDoublet
     from .flow import LineSource as LineSource
@@ -51,6 +52,7 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from .flow import Track as Track
     from .flow import Uniform as Uniform
     from .flow import Window as Window
+    from .flow import plane_image as plane_image
     from .geometry import AbstractRegion as AbstractRegion
     from .geometry import Box as Box
     from .geometry import Cylinder as Cylinder
@@ -91,6 +93,7 @@ _EXPORTS: dict[str, str] = {
     "report": "design",
     "solve": "design",
     "AbstractPrimitive": "flow",
+    "Deflected": "flow",
     "Flow": "flow",
     "LineDoublet": "flow",
     "LineSource": "flow",
@@ -101,6 +104,7 @@ _EXPORTS: dict[str, str] = {
     "Track": "flow",
     "Uniform": "flow",
     "Window": "flow",
+    "plane_image": "flow",
     "AbstractRegion": "geometry",
     "Box": "geometry",
     "Cylinder": "geometry",
@@ -127,13 +131,13 @@ _EXPORTS: dict[str, str] = {
 __all__ = [
     "RESULTS", "AbstractBody", "AbstractObstacle", "AbstractPrimitive", "AbstractRegion",
     "AbstractTarget", "Avoid", "Bin", "BodyTrajectory", "Box", "BoxObstacle", "Capture", "Contact",
-    "Cylinder", "CylinderObstacle", "DesignResult", "Disk", "Flow", "FreeParameters", "Ground",
-    "Keyframe", "Leaves", "LineDoublet", "LineSource", "LineVortex", "MeshObstacle", "Outcome",
-    "Particles", "Path", "PlaneObstacle", "Point", "PointDoublet", "PointSource", "Scene",
-    "SimulationError", "Sphere", "SphereObstacle", "SpiralVortex", "Track", "Trajectory",
+    "Cylinder", "CylinderObstacle", "Deflected", "DesignResult", "Disk", "Flow", "FreeParameters",
+    "Ground", "Keyframe", "Leaves", "LineDoublet", "LineSource", "LineVortex", "MeshObstacle",
+    "Outcome", "Particles", "Path", "PlaneObstacle", "Point", "PointDoublet", "PointSource",
+    "Scene", "SimulationError", "Sphere", "SphereObstacle", "SpiralVortex", "Track", "Trajectory",
     "Uniform", "Window", "body", "design", "export", "flow", "free", "geometry", "io",
-    "leaf_template", "obstacles", "plot", "report", "scene", "scenes", "sim", "simulate", "solve",
-    "tracks",
+    "leaf_template", "obstacles", "plane_image", "plot", "report", "scene", "scenes", "sim",
+    "simulate", "solve", "tracks",
 ]
 _SUBMODULES = frozenset(__all__) - frozenset(_EXPORTS)
 

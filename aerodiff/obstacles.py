@@ -205,17 +205,26 @@ def _box_distance(q, rounding: ArrayLike = 0.0):
 class PlaneObstacle(AbstractObstacle):
     """The half-space below the plane through ``point`` (3,) m with outward ``normal`` (3,)
     (any length: it is normalised where it is used, so that it reads back from a scene
-    file as written). The ground z = h is ``PlaneObstacle([0, 0, h], [0, 0, 1])``."""
+    file as written). The ground z = h is ``PlaneObstacle([0, 0, h], [0, 0, 1])``.
+
+    With ``deflect=True`` the wind goes along the plane rather than through it: the scene's
+    wind (``Scene.wind``, what the simulator uses) adds the flow's images across it
+    (``aerodiff.flow.images``)."""
 
     point: Float[Array, "3"] | Track
     normal: Float[Array, "3"]
     contact: Contact
+    deflect: bool = eqx.field(static=True)
 
-    def __init__(self, point, normal=(0.0, 0.0, 1.0), contact: Contact | None = None):
+    def __init__(self, point, normal=(0.0, 0.0, 1.0), contact: Contact | None = None,
+                 deflect: bool = False):
         self.point = _position("PlaneObstacle.point", point)
         self.normal = as_float_array("PlaneObstacle.normal", normal, (3,))
         check_nonzero_vectors("PlaneObstacle.normal", self.normal)
         self.contact = _contact("PlaneObstacle", contact)
+        if not isinstance(deflect, bool):
+            raise TypeError(f"PlaneObstacle.deflect must be True or False, got {deflect!r}")
+        self.deflect = deflect
 
     def _pose_field(self):
         return "point"

@@ -5,13 +5,15 @@ from __future__ import annotations
 import keyword
 
 import equinox as eqx
+import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._checks import as_float_array
 from .body.base import AbstractBody
 from .body.contact import Ground
 from .flow.field import Flow
-from .obstacles import AbstractObstacle
+from .flow.images import Deflected
+from .obstacles import AbstractObstacle, PlaneObstacle
 
 
 class Scene(eqx.Module):
@@ -24,6 +26,9 @@ class Scene(eqx.Module):
         gravity: m/s^2, shape (3,); default (0, 0, -9.81).
         obstacles: named solid obstacles that every body collides with, e.g.
             ``{"bin": Bin(...), "slide": MeshObstacle(...)}``; default none.
+
+    The wind the bodies feel is :attr:`wind`: the flow, deflected by a ground or plane
+    made with ``deflect=True``.
     """
 
     flow: Flow
@@ -68,6 +73,13 @@ class Scene(eqx.Module):
         self.ground = ground
         self.gravity = as_float_array("Scene.gravity", gravity, (3,))
         self.obstacles = dict(obstacles)
+        wind_of(self.flow, self.ground, self.obstacles)  # a flow no plane can mirror: named now
+
+    @property
+    def wind(self) -> Flow | Deflected:
+        """The wind the bodies feel (what the simulator evaluates): :attr:`flow` itself, or
+        with a deflecting ground or plane, the flow with its images (v . n = 0 on it)."""
+        return wind_of(self.flow, self.ground, self.obstacles)
 
     def __getitem__(self, name: str) -> AbstractBody:
         try:
@@ -75,3 +87,20 @@ class Scene(eqx.Module):
         except KeyError:
             groups = sorted(self.bodies)
             raise KeyError(f"no body group {name!r}; the groups are {groups}") from None
+
+
+def wind_of(flow: Flow, ground: Ground | None, obstacles: dict[str, AbstractObstacle]
+            ) -> Flow | Deflected:
+    """The flow as a deflecting ``ground`` or plane obstacle turns it (``flow`` itself when
+    none deflects); one deflecting plane at most."""
+    if ground is None or not ground.deflect:
+        return flow.deflected(obstacles)
+    planes = [name for name, o in obstacles.items() if isinstance(o, PlaneObstacle) and o.deflect]
+    if planes:
+        raise ValueError(f"Scene: the ground and obstacles.{planes[0]} both deflect the wind; "
+                         "one deflecting plane is supported (images of images are not built)")
+    h = jnp.asarray(ground.height)
+    zero = jnp.zeros_like(h)
+    # the ground's normal is +z at trace time: vertical lines skip their (null) images
+    return Deflected(flow, jnp.stack([zero, zero, h]), jnp.array([0.0, 0.0, 1.0], h.dtype),
+                     vertical=True)

@@ -26,7 +26,7 @@ from jaxtyping import Array, Bool, Float
 from ._checks import is_concrete, positive_number
 from ._tracing import traced
 from .body.base import StabilityRates
-from .scene import Scene
+from .scene import Scene, wind_of
 
 Checkpoint = Literal["nested", "step", "none"]
 # Stable when dt^2 omega2 + 2 dt damping < 4; we keep a margin below that limit.
@@ -171,6 +171,7 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
 
     def step(carry):
         flow, ground, gravity, obstacles = rebuild(flat_params)
+        wind = wind_of(flow, ground, obstacles)  # the flow itself unless a plane deflects it
         # The carry holds each coordinate as its own array: stacked (3, *S) carries make
         # XLA:CPU emit one concatenate loop that recomputes the shared flow terms for every
         # component (measured 7x slower); the bodies' stacks below are sliced away again.
@@ -179,7 +180,7 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
         new = {}
         for name, body in scene.bodies.items():
             xs, vs = state[name]
-            a = body.accelerations(xs, vs, flow.velocity_terms(xs, t), gravity)
+            a = body.accelerations(xs, vs, wind.velocity_terms(xs, t), gravity)
             if ground is not None:
                 a = tuple(p + q for p, q in zip(a, ground.accelerations(xs, vs, h), strict=True))
             for obstacle in obstacles.values():
@@ -228,8 +229,9 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
 def stability_rates(scene: Scene) -> StabilityRates:
     """The largest stiffness and damping rates of a scene (concrete values only)."""
     g = float(np.linalg.norm(np.asarray(scene.gravity)))
-    flow_speed = scene.flow.speed_bound()
-    flow_gradient = scene.flow.gradient_bound()
+    wind = scene.wind
+    flow_speed = wind.speed_bound()
+    flow_gradient = wind.gradient_bound()
     rates = StabilityRates()
     for name, body in scene.bodies.items():
         v0 = float(np.max(np.abs(np.asarray(body.initial_state()[1])))) * math.sqrt(3)
@@ -272,7 +274,7 @@ def _check_stable(scene: Scene, dt: float, substeps: int) -> None:
     h = dt / substeps
     if h <= h_max:
         return
-    speed, gradient = scene.flow.speed_bound(), scene.flow.gradient_bound()
+    speed, gradient = scene.wind.speed_bound(), scene.wind.gradient_bound()
     largest = float(np.finfo(np.asarray(scene.gravity).dtype).max)
     if h_max == 0.0 or not speed * gradient < largest:
         raise ValueError(

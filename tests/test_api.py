@@ -16,13 +16,13 @@ import aerodiff as ad
 TOP_LEVEL = [
     'AbstractBody', 'AbstractObstacle', 'AbstractPrimitive', 'AbstractRegion', 'AbstractTarget',
     'Avoid', 'Bin', 'BodyTrajectory', 'Box', 'BoxObstacle', 'Capture', 'Contact', 'Cylinder',
-    'CylinderObstacle', 'DesignResult', 'Disk', 'Flow', 'FreeParameters', 'Ground', 'Keyframe',
-    'Leaves', 'LineDoublet', 'LineSource', 'LineVortex', 'MeshObstacle', 'Outcome', 'Particles',
-    'Path', 'PlaneObstacle', 'Point', 'PointDoublet', 'PointSource', 'RESULTS', 'Scene',
-    'SimulationError', 'Sphere', 'SphereObstacle', 'SpiralVortex', 'Track', 'Trajectory',
+    'CylinderObstacle', 'Deflected', 'DesignResult', 'Disk', 'Flow', 'FreeParameters', 'Ground',
+    'Keyframe', 'Leaves', 'LineDoublet', 'LineSource', 'LineVortex', 'MeshObstacle', 'Outcome',
+    'Particles', 'Path', 'PlaneObstacle', 'Point', 'PointDoublet', 'PointSource', 'RESULTS',
+    'Scene', 'SimulationError', 'Sphere', 'SphereObstacle', 'SpiralVortex', 'Track', 'Trajectory',
     'Uniform', 'Window', 'body', 'design', 'export', 'flow', 'free', 'geometry', 'io',
-    'leaf_template', 'obstacles', 'plot', 'report', 'scene', 'scenes', 'sim', 'simulate', 'solve',
-    'tracks',
+    'leaf_template', 'obstacles', 'plane_image', 'plot', 'report', 'scene', 'scenes', 'sim',
+    'simulate', 'solve', 'tracks',
 ]
 
 SIGNATURES = {
@@ -49,11 +49,14 @@ SIGNATURES = {
     ),
     'aerodiff.Cylinder': '(centre, axis, radius)',
     'aerodiff.CylinderObstacle': "(centre, axis, radius, contact: 'Contact | None' = None)",
+    'aerodiff.Deflected': (
+        "(flow: 'Flow', point, normal=(0.0, 0.0, 1.0), *, vertical: 'bool' = False)"
+    ),
     'aerodiff.Disk': '(centre, normal, radius)',
     'aerodiff.Flow': "(groups: 'dict[str, AbstractPrimitive] | None' = None, /, **named)",
     'aerodiff.Ground': (
         '(height=0.0, stiffness=20000.0, damping=100.0, friction=0.5, '
-        'softness=0.0005, slip_speed=0.02)'
+        "softness=0.0005, slip_speed=0.02, deflect: 'bool' = False)"
     ),
     'aerodiff.Keyframe': (
         "(bodies: 'str', time: 'float', region: 'AbstractRegion', *, indices: "
@@ -110,7 +113,10 @@ SIGNATURES = {
         "(vertices, faces, thickness=None, closed: 'bool' = False, contact: "
         "'Contact | None' = None)"
     ),
-    'aerodiff.PlaneObstacle': "(point, normal=(0.0, 0.0, 1.0), contact: 'Contact | None' = None)",
+    'aerodiff.PlaneObstacle': (
+        "(point, normal=(0.0, 0.0, 1.0), contact: 'Contact | None' = None, deflect: "
+        "'bool' = False)"
+    ),
     'aerodiff.Scene': (
         "(flow: 'Flow', bodies: 'dict[str, AbstractBody]', ground: 'Ground | "
         "None' = None, gravity=(0.0, 0.0, -9.81), obstacles: 'dict[str, "
@@ -126,6 +132,10 @@ SIGNATURES = {
     'aerodiff.Track': "(times, values, interpolation: 'Interpolation' = 'linear')",
     'aerodiff.Uniform': "(velocity: 'Parameter', window: 'Window | None' = None)",
     'aerodiff.Window': "(region: 'AbstractRegion', falloff=0.5)",
+    'aerodiff.plane_image': (
+        "(group: 'AbstractPrimitive', point: \"Float[ArrayLike, '3']\", normal: "
+        "\"Float[ArrayLike, '3']\", t: 'float | Array' = 0.0) -> 'AbstractPrimitive'"
+    ),
     'aerodiff.free': (
         "(scene: 'Scene', *names: 'str', bounds: 'Mapping[str, tuple] | None' ="
         " None, ties: 'Sequence[Sequence[str]]' = (), scale: 'Mapping[str, "

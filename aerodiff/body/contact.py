@@ -30,6 +30,8 @@ class Ground(eqx.Module):
         friction: Coulomb friction coefficient mu, >= 0; default 0.5.
         softness: width in m of the smoothed contact onset; default 0.5 mm.
         slip_speed: speed in m/s below which friction is regularised; default 0.02.
+        deflect: the wind goes along the ground rather than into it (``Scene.wind`` adds
+            the flow's images below it, see ``aerodiff.flow.images``); default False.
     """
 
     height: Float[Array, ""]
@@ -38,9 +40,13 @@ class Ground(eqx.Module):
     friction: Float[Array, ""]
     softness: Float[Array, ""]
     slip_speed: Float[Array, ""]
+    deflect: bool = eqx.field(static=True)
 
     def __init__(self, height=0.0, stiffness=2e4, damping=100.0, friction=0.5,
-                 softness=5e-4, slip_speed=0.02):
+                 softness=5e-4, slip_speed=0.02, deflect: bool = False):
+        if not isinstance(deflect, bool):
+            raise TypeError(f"Ground.deflect must be True or False, got {deflect!r}")
+        self.deflect = deflect
         self.height = as_float_array("Ground.height", height, ())
         self.stiffness = as_float_array("Ground.stiffness", stiffness, ())
         self.damping = as_float_array("Ground.damping", damping, ())

@@ -303,7 +303,7 @@ def unreachable_deadlines(scene: Scene, targets: Sequence[AbstractTarget],
     """Timed goals that no body of the group can reach in time (see :func:`reach`); times
     beyond ``t1`` s count as ``t1`` (``validate`` refuses them). Nothing when the flow's
     speed bound is not finite."""
-    flow_speed = scene.flow.speed_bound()
+    flow_speed = scene.wind.speed_bound()  # with a deflecting plane, its images' speeds too
     if not math.isfinite(flow_speed):
         return []
     g = float(_norm(scene.gravity))

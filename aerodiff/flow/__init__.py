@@ -2,6 +2,8 @@
 
 from ..tracks import Track as Track
 from .field import Flow as Flow
+from .images import Deflected as Deflected
+from .images import plane_image as plane_image
 from .primitives import AbstractField as AbstractField
 from .primitives import AbstractLinePrimitive as AbstractLinePrimitive
 from .primitives import AbstractPrimitive as AbstractPrimitive

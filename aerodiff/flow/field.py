@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import keyword
+from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from .primitives import AbstractField, AbstractLinePrimitive, AbstractPrimitive, Components, Uniform
+
+if TYPE_CHECKING:
+    from .images import Deflected
 
 
 class Flow(AbstractField):
@@ -98,6 +102,35 @@ class Flow(AbstractField):
             else:
                 total = total + group.stream_function(x, t)
         return total
+
+    def deflected(self, obstacles) -> Flow | Deflected:
+        """The flow as the deflecting obstacles turn it: this flow plus its images across a
+        plane made with ``deflect=True`` (:class:`~aerodiff.flow.images.Deflected`, v . n = 0
+        on it), or this flow itself when none deflects.
+
+        Arguments:
+            obstacles: an obstacle, or a dict or sequence of them (a scene's ``obstacles``).
+
+        Raises:
+            ValueError: for more than one deflecting plane (images of images are not built),
+                or a flow the plane cannot mirror (see ``Deflected``).
+        """
+        from ..obstacles import AbstractObstacle, PlaneObstacle
+        from .images import Deflected
+
+        if isinstance(obstacles, AbstractObstacle):
+            obstacles = [obstacles]
+        items = obstacles.items() if isinstance(obstacles, dict) else enumerate(obstacles)
+        planes = [(name, o) for name, o in items
+                  if isinstance(o, PlaneObstacle) and o.deflect]
+        if not planes:
+            return self
+        if len(planes) > 1:
+            raise ValueError(f"Flow.deflected: {len(planes)} deflecting planes "
+                             f"({', '.join(str(name) for name, _ in planes)}); one is "
+                             "supported (the images of images are not built)")
+        plane = planes[0][1]
+        return Deflected(self, plane.point, plane.normal)
 
     def speed_bound(self) -> float:
         """An upper bound of |v| over all space and keyframes, m/s (concrete values only)."""

@@ -265,7 +265,8 @@ def _ground(at: Where, table) -> Ground:
                              f"{show(table)}")
     params = signature_of(Ground)
     check_keys(at, table, params, what="the ground")
-    kwargs = {k: read_number(at, k, v) for k, v in table.items()}
+    kwargs: dict[str, Any] = {k: read_boolean(at, k, v) if k == "deflect"
+                              else read_number(at, k, v) for k, v in table.items()}
     try:
         return Ground(**kwargs)
     except (ValueError, TypeError) as e:
@@ -295,7 +296,7 @@ def _obstacle(source: str, name: str, table) -> AbstractObstacle:
                                          for k, v in contact.items()})
             except (ValueError, TypeError) as e:
                 raise wrapped_error(at, e, "Contact", contact_params, key) from None
-        elif key == "closed":
+        elif key in ("closed", "deflect"):
             kwargs[key] = read_boolean(at, key, value)
         elif key == "shape":
             kwargs[key] = read_string(at, key, value, ("round", "square"))

@@ -209,6 +209,10 @@ def _ground_table(ground: Ground) -> dict[str, float]:
     default = Ground()
     table = {"height": number_data(ground.height)}
     for f in dataclasses.fields(ground):
+        if f.name == "deflect":
+            if ground.deflect:
+                table[f.name] = True
+            continue
         v = number_data(getattr(ground, f.name))
         if f.name != "height" and v != number_data(getattr(default, f.name)):
             table[f.name] = v
@@ -227,7 +231,7 @@ def _obstacle_table(where: str, obstacle) -> dict[str, Any]:
         value = getattr(obstacle, key)
         if key == "faces":
             table[key] = [list(face) for face in value]
-        elif key == "closed":
+        elif key in ("closed", "deflect"):
             if value:
                 table[key] = True
         elif key == "shape":
