@@ -48,6 +48,7 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from .flow import LineVortex as LineVortex
     from .flow import PointDoublet as PointDoublet
     from .flow import PointSource as PointSource
+    from .flow import SphereDeflected as SphereDeflected
     from .flow import SpiralVortex as SpiralVortex
     from .flow import Track as Track
     from .flow import Uniform as Uniform
@@ -100,6 +101,7 @@ _EXPORTS: dict[str, str] = {
     "LineVortex": "flow",
     "PointDoublet": "flow",
     "PointSource": "flow",
+    "SphereDeflected": "flow",
     "SpiralVortex": "flow",
     "Track": "flow",
     "Uniform": "flow",
@@ -134,10 +136,10 @@ __all__ = [
     "Cylinder", "CylinderObstacle", "Deflected", "DesignResult", "Disk", "Flow", "FreeParameters",
     "Ground", "Keyframe", "Leaves", "LineDoublet", "LineSource", "LineVortex", "MeshObstacle",
     "Outcome", "Particles", "Path", "PlaneObstacle", "Point", "PointDoublet", "PointSource",
-    "Scene", "SimulationError", "Sphere", "SphereObstacle", "SpiralVortex", "Track", "Trajectory",
-    "Uniform", "Window", "body", "design", "export", "flow", "free", "geometry", "io",
-    "leaf_template", "obstacles", "plane_image", "plot", "report", "scene", "scenes", "sim",
-    "simulate", "solve", "tracks",
+    "Scene", "SimulationError", "Sphere", "SphereDeflected", "SphereObstacle", "SpiralVortex",
+    "Track", "Trajectory", "Uniform", "Window", "body", "design", "export", "flow", "free",
+    "geometry", "io", "leaf_template", "obstacles", "plane_image", "plot", "report", "scene",
+    "scenes", "sim", "simulate", "solve", "tracks",
 ]
 _SUBMODULES = frozenset(__all__) - frozenset(_EXPORTS)
 

@@ -234,17 +234,25 @@ class PlaneObstacle(AbstractObstacle):
 
 
 class SphereObstacle(AbstractObstacle):
-    """A solid ball of ``radius`` (m) around ``centre`` (3,) m."""
+    """A solid ball of ``radius`` (m) around ``centre`` (3,) m.
+
+    With ``deflect=True`` the wind goes around it (``Scene.wind`` adds the flow's images
+    in the sphere, ``aerodiff.flow.images.SphereDeflected``: uniform streams and point
+    sources so far)."""
 
     centre: Float[Array, "3"] | Track
     radius: Float[Array, ""]
     contact: Contact
+    deflect: bool = eqx.field(static=True)
 
-    def __init__(self, centre, radius, contact: Contact | None = None):
+    def __init__(self, centre, radius, contact: Contact | None = None, deflect: bool = False):
         self.centre = _position("SphereObstacle.centre", centre)
         self.radius = as_float_array("SphereObstacle.radius", radius, ())
         check_positive("SphereObstacle.radius", self.radius)
         self.contact = _contact("SphereObstacle", contact)
+        if not isinstance(deflect, bool):
+            raise TypeError(f"SphereObstacle.deflect must be True or False, got {deflect!r}")
+        self.deflect = deflect
 
     def _distance(self, x):
         return safe_norm(x - _fixed(self.centre)) - self.radius

@@ -12,8 +12,8 @@ from ._checks import as_float_array
 from .body.base import AbstractBody
 from .body.contact import Ground
 from .flow.field import Flow
-from .flow.images import Deflected
-from .obstacles import AbstractObstacle, PlaneObstacle
+from .flow.images import Deflected, SphereDeflected
+from .obstacles import AbstractObstacle
 
 
 class Scene(eqx.Module):
@@ -76,7 +76,7 @@ class Scene(eqx.Module):
         wind_of(self.flow, self.ground, self.obstacles)  # a flow no plane can mirror: named now
 
     @property
-    def wind(self) -> Flow | Deflected:
+    def wind(self) -> Flow | Deflected | SphereDeflected:
         """The wind the bodies feel (what the simulator evaluates): :attr:`flow` itself, or
         with a deflecting ground or plane, the flow with its images (v . n = 0 on it)."""
         return wind_of(self.flow, self.ground, self.obstacles)
@@ -90,15 +90,16 @@ class Scene(eqx.Module):
 
 
 def wind_of(flow: Flow, ground: Ground | None, obstacles: dict[str, AbstractObstacle]
-            ) -> Flow | Deflected:
-    """The flow as a deflecting ``ground`` or plane obstacle turns it (``flow`` itself when
-    none deflects); one deflecting plane at most."""
+            ) -> Flow | Deflected | SphereDeflected:
+    """The flow as a deflecting ``ground``, plane or sphere turns it (``flow`` itself when
+    none deflects); one deflecting obstacle at most."""
     if ground is None or not ground.deflect:
         return flow.deflected(obstacles)
-    planes = [name for name, o in obstacles.items() if isinstance(o, PlaneObstacle) and o.deflect]
-    if planes:
-        raise ValueError(f"Scene: the ground and obstacles.{planes[0]} both deflect the wind; "
-                         "one deflecting plane is supported (images of images are not built)")
+    others = [name for name, o in obstacles.items() if getattr(o, "deflect", False)]
+    if others:
+        raise ValueError(f"Scene: the ground and obstacles.{others[0]} both deflect the wind; "
+                         "one deflecting plane or sphere is supported (images of images are "
+                         "not built)")
     h = jnp.asarray(ground.height)
     zero = jnp.zeros_like(h)
     # the ground's normal is +z at trace time: vertical lines skip their (null) images

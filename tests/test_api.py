@@ -19,10 +19,10 @@ TOP_LEVEL = [
     'CylinderObstacle', 'Deflected', 'DesignResult', 'Disk', 'Flow', 'FreeParameters', 'Ground',
     'Keyframe', 'Leaves', 'LineDoublet', 'LineSource', 'LineVortex', 'MeshObstacle', 'Outcome',
     'Particles', 'Path', 'PlaneObstacle', 'Point', 'PointDoublet', 'PointSource', 'RESULTS',
-    'Scene', 'SimulationError', 'Sphere', 'SphereObstacle', 'SpiralVortex', 'Track', 'Trajectory',
-    'Uniform', 'Window', 'body', 'design', 'export', 'flow', 'free', 'geometry', 'io',
-    'leaf_template', 'obstacles', 'plane_image', 'plot', 'report', 'scene', 'scenes', 'sim',
-    'simulate', 'solve', 'tracks',
+    'Scene', 'SimulationError', 'Sphere', 'SphereDeflected', 'SphereObstacle', 'SpiralVortex',
+    'Track', 'Trajectory', 'Uniform', 'Window', 'body', 'design', 'export', 'flow', 'free',
+    'geometry', 'io', 'leaf_template', 'obstacles', 'plane_image', 'plot', 'report', 'scene',
+    'scenes', 'sim', 'simulate', 'solve', 'tracks',
 ]
 
 SIGNATURES = {
@@ -123,7 +123,10 @@ SIGNATURES = {
         "AbstractObstacle] | None' = None)"
     ),
     'aerodiff.Sphere': '(centre, radius)',
-    'aerodiff.SphereObstacle': "(centre, radius, contact: 'Contact | None' = None)",
+    'aerodiff.SphereDeflected': "(flow: 'Flow', centre, radius)",
+    'aerodiff.SphereObstacle': (
+        "(centre, radius, contact: 'Contact | None' = None, deflect: 'bool' = False)"
+    ),
     'aerodiff.SpiralVortex': (
         "(centre: 'Parameter', strength: 'Parameter', source_strength: "
         "'Parameter', axis: 'Parameter | None' = None, core_radius: 'Parameter'"

@@ -3,6 +3,7 @@
 from ..tracks import Track as Track
 from .field import Flow as Flow
 from .images import Deflected as Deflected
+from .images import SphereDeflected as SphereDeflected
 from .images import plane_image as plane_image
 from .primitives import AbstractField as AbstractField
 from .primitives import AbstractLinePrimitive as AbstractLinePrimitive

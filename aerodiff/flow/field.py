@@ -11,7 +11,7 @@ from jaxtyping import Array, ArrayLike, Float
 from .primitives import AbstractField, AbstractLinePrimitive, AbstractPrimitive, Components, Uniform
 
 if TYPE_CHECKING:
-    from .images import Deflected
+    from .images import Deflected, SphereDeflected
 
 
 class Flow(AbstractField):
@@ -103,34 +103,37 @@ class Flow(AbstractField):
                 total = total + group.stream_function(x, t)
         return total
 
-    def deflected(self, obstacles) -> Flow | Deflected:
-        """The flow as the deflecting obstacles turn it: this flow plus its images across a
-        plane made with ``deflect=True`` (:class:`~aerodiff.flow.images.Deflected`, v . n = 0
-        on it), or this flow itself when none deflects.
+    def deflected(self, obstacles) -> Flow | Deflected | SphereDeflected:
+        """The flow as a deflecting obstacle turns it: this flow plus its images across a
+        plane made with ``deflect=True`` (:class:`~aerodiff.flow.images.Deflected`) or in
+        such a sphere (:class:`~aerodiff.flow.images.SphereDeflected`), v . n = 0 on its
+        surface; this flow itself when none deflects.
 
         Arguments:
             obstacles: an obstacle, or a dict or sequence of them (a scene's ``obstacles``).
 
         Raises:
-            ValueError: for more than one deflecting plane (images of images are not built),
-                or a flow the plane cannot mirror (see ``Deflected``).
+            ValueError: for more than one deflecting obstacle (images of images are not
+                built), or a flow the obstacle cannot image (see those classes).
         """
-        from ..obstacles import AbstractObstacle, PlaneObstacle
-        from .images import Deflected
+        from ..obstacles import AbstractObstacle, PlaneObstacle, SphereObstacle
+        from .images import Deflected, SphereDeflected
 
         if isinstance(obstacles, AbstractObstacle):
             obstacles = [obstacles]
         items = obstacles.items() if isinstance(obstacles, dict) else enumerate(obstacles)
-        planes = [(name, o) for name, o in items
-                  if isinstance(o, PlaneObstacle) and o.deflect]
-        if not planes:
+        deflecting = [(name, o) for name, o in items if getattr(o, "deflect", False)]
+        if not deflecting:
             return self
-        if len(planes) > 1:
-            raise ValueError(f"Flow.deflected: {len(planes)} deflecting planes "
-                             f"({', '.join(str(name) for name, _ in planes)}); one is "
+        if len(deflecting) > 1:
+            raise ValueError(f"Flow.deflected: {len(deflecting)} deflecting obstacles "
+                             f"({', '.join(str(name) for name, _ in deflecting)}); one is "
                              "supported (the images of images are not built)")
-        plane = planes[0][1]
-        return Deflected(self, plane.point, plane.normal)
+        obstacle = deflecting[0][1]
+        if isinstance(obstacle, SphereObstacle):
+            return SphereDeflected(self, obstacle.centre, obstacle.radius)
+        assert isinstance(obstacle, PlaneObstacle)
+        return Deflected(self, obstacle.point, obstacle.normal)
 
     def speed_bound(self) -> float:
         """An upper bound of |v| over all space and keyframes, m/s (concrete values only)."""

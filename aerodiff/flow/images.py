@@ -43,6 +43,7 @@ from .._numerics import unit
 from ..tracks import Track, evaluate, param_keyframe_values
 from .field import Flow
 from .primitives import (
+    INV_4PI,
     AbstractField,
     AbstractLinePrimitive,
     AbstractPrimitive,
@@ -51,6 +52,7 @@ from .primitives import (
     LineSource,
     LineVortex,
     PointDoublet,
+    PointSource,
     SpiralVortex,
     Uniform,
     _PointGroup,
@@ -310,4 +312,176 @@ def _track_speed_bound(point) -> float:
     return float(np.max(secant)) * (1.0 if point.interpolation == "linear" else 10.0)
 
 
-__all__ = ["Deflected", "plane_image"]
+
+
+class SphereDeflected(AbstractField):
+    """A flow with its images in a sphere (Weiss's sphere theorem, for what it covers):
+    v . n = 0 on the sphere's surface, the flow unchanged far away.
+
+    Supported groups, unwindowed: a uniform stream U (image: the doublet of moment
+    2 pi a^3 U at the centre, the flow past a sphere) and point sources with the
+    ``"compact"`` profile whose cores stay clear of the sphere (a source q at distance f
+    from the centre has Weiss's image: a source q a / f at the inverse point, a^2 / f from
+    the centre, and a uniform line sink of q / a per metre from the centre to it; the
+    singular field is then the compact one wherever it meets the sphere). Other kinds are
+    refused by name (their images, and windowed groups', are not built yet).
+
+    Inside the sphere, where there is no fluid, the images are evaluated at the inverse
+    point O + a^2 (x - O) / |x - O|^2: finite, continuous with the outside, and within the
+    same speed and gradient bounds (those of the surface).
+
+    Arguments:
+        flow: the :class:`Flow` in the unbounded fluid.
+        centre: the sphere's centre (3,) m (not a Track: a moving sphere is not supported).
+        radius: a, m.
+    """
+
+    flow: Flow
+    centre: Float[Array, "3"]
+    radius: Float[Array, ""]
+
+    def __init__(self, flow: Flow, centre, radius):
+        if not isinstance(flow, Flow):
+            raise TypeError(f"SphereDeflected.flow must be an aerodiff.Flow, got "
+                            f"{type(flow).__name__}")
+        if isinstance(centre, Track):
+            raise TypeError("a deflecting sphere cannot move yet (its centre is a Track)")
+        self.flow = flow
+        self.centre = as_float_array("SphereDeflected.centre", centre, (3,))
+        self.radius = as_float_array("SphereDeflected.radius", radius, ())
+        for name, group in flow.groups.items():
+            if getattr(group, "window", None) is not None:
+                raise ValueError(f"flow.{name} is windowed: its image in a sphere is not "
+                                 "built (Weiss's theorem needs a potential flow)")
+            if isinstance(group, PointSource):
+                if group.profile != "compact":
+                    raise ValueError(f"flow.{name}: a sphere images point sources with the "
+                                     f"'compact' profile only (exact outside the core), got "
+                                     f"{group.profile!r}")
+            elif not isinstance(group, Uniform):
+                raise ValueError(f"flow.{name}: no image in a sphere for a "
+                                 f"{type(group).__name__} yet (uniform streams and point "
+                                 "sources only); leave the sphere undeflecting")
+        if is_concrete((flow, self.centre, self.radius)):
+            self._check()
+
+    def _check(self) -> None:
+        o, a = np.asarray(self.centre, np.float64), float(self.radius)
+        for name, group in self.flow.groups.items():
+            if not isinstance(group, PointSource):
+                continue
+            c = np.asarray(param_keyframe_values(group.centre), np.float64)  # (M, K, 3)
+            rc = np.broadcast_to(np.asarray(param_keyframe_values(group.core_radius),
+                                            np.float64), c.shape[:2])
+            clear = np.linalg.norm(c - o, axis=-1) - rc - a
+            if np.any(clear < 0):
+                m, k = (int(i) for i in np.argwhere(clear < 0)[0])
+                raise ValueError(
+                    f"flow.{name}.centre[{k}] (keyframe {m}) is within its core radius of "
+                    "the deflecting sphere or inside it: the sphere theorem needs the "
+                    "source and its core outside the sphere")
+
+    def velocity_terms(self, X: Components, t) -> Components:
+        """The flow's terms plus its images' at points (X, Y, Z)."""
+        o, a = self.centre, self.radius
+        d = (X[0] - o[0], X[1] - o[1], X[2] - o[2])
+        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        a2 = a * a
+        # inside the sphere the images are read at the inverse point (class docstring);
+        # near the centre, where that point runs off to infinity, they vanish
+        deep = r2 < 1e-6 * a2
+        scale = jnp.where(r2 < a2, a2 / jnp.where(deep, a2, r2), 1.0)
+        # offsets from the centre; a deep point reads a finite far one (its image is dropped)
+        far = 1e3 * a
+        y = (jnp.where(deep, far, d[0] * scale), jnp.where(deep, 0.0, d[1] * scale),
+             jnp.where(deep, 0.0, d[2] * scale))
+        u, v, w = self.flow.velocity_terms(X, t)
+        for group in self.flow.groups.values():
+            if isinstance(group, Uniform):
+                image = _sphere_doublet(evaluate(group.velocity, t), a, y)
+            else:
+                assert isinstance(group, PointSource)  # the constructor refused the rest
+                image = _sphere_sources(group, o, a, y, t)
+            u, v, w = (u + jnp.where(deep, 0.0, image[0]), v + jnp.where(deep, 0.0, image[1]),
+                       w + jnp.where(deep, 0.0, image[2]))
+        return u, v, w
+
+    def _bounds(self) -> tuple[float, float]:
+        """(speed, gradient) bounds of the images outside the sphere and, read at inverse
+        points, inside it: a source image Q at least a - L from any fluid point (L = a^2 /
+        f) has |v| <= |Q| / (4 pi (a - L)^2) and |grad v| <= 2 |Q| / (4 pi (a - L)^3)."""
+        a = float(self.radius)
+        o = np.asarray(self.centre, np.float64)
+        speed = gradient = 0.0
+        for group in self.flow.groups.values():
+            if isinstance(group, Uniform):
+                u = float(np.max(np.linalg.norm(np.asarray(
+                    param_keyframe_values(group.velocity), np.float64), axis=-1)))
+                speed, gradient = speed + u, gradient + 12.0 * u / a  # a doublet's peaks at a
+                continue
+            assert isinstance(group, PointSource)
+            c = np.asarray(param_keyframe_values(group.centre), np.float64)
+            q = np.abs(np.asarray(param_keyframe_values(group.strength), np.float64))
+            f = np.linalg.norm(c - o, axis=-1)
+            gap = a - a * a / f
+            flux = 2.0 * q * a / f  # the image source and the line sink carry q a / f each
+            speed += float(np.sum(np.max(flux / gap**2, axis=0))) * INV_4PI
+            gradient += float(np.sum(np.max(2.0 * flux / gap**3, axis=0))) * INV_4PI
+        return speed * 1.01, gradient * 1.01
+
+    def speed_bound(self) -> float:
+        """An upper bound of |v| (m/s): the flow's plus its images'."""
+        return self.flow.speed_bound() + self._bounds()[0]
+
+    def gradient_bound(self) -> float:
+        """An upper bound of |grad v| (1/s): the flow's plus its images'."""
+        return self.flow.gradient_bound() + self._bounds()[1]
+
+
+def _sphere_doublet(u, a, y) -> Components:
+    """The doublet 2 pi a^3 U at the sphere's centre, at offsets y from it (|y| >= a)."""
+    r2 = y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
+    inv = 1.0 / r2
+    m = 0.5 * a * a * a  # 2 pi a^3 / (4 pi)
+    f = m * inv * jnp.sqrt(inv)
+    uy = 3.0 * (u[0] * y[0] + u[1] * y[1] + u[2] * y[2]) * inv
+    return f * (u[0] - uy * y[0]), f * (u[1] - uy * y[1]), f * (u[2] - uy * y[2])
+
+
+def _sphere_sources(group: PointSource, o, a, y, t) -> Components:
+    """Weiss's images of point sources (image source and line sink) at offsets y from the
+    sphere's centre (|y| >= a), summed over the group."""
+    c = evaluate(group.centre, t) - o[None, :]
+    q = evaluate(group.strength, t) * INV_4PI
+    acc = None
+    for k in range(group.size):
+        f = jnp.sqrt(jnp.sum(c[k] * c[k]))
+        e = c[k] / f
+        length = a * a / f  # the inverse point's distance from the centre
+        # the image source q a / f at the inverse point
+        p = (y[0] - length * e[0], y[1] - length * e[1], y[2] - length * e[2])
+        r1sq = p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
+        r1 = jnp.sqrt(r1sq)
+        s = q[k] * a / f / (r1sq * r1)
+        # the line sink of q / a per metre from the centre (z = 0) to it (z = L): along e,
+        # (1/r1 - 1/r0); across, rho_perp (z/r0 - (z - L)/r1) / d^2, written beyond the
+        # segment's ends as L (2z - L) / (r0 r1 (z r1 + (z - L) r0)), without 0/0 on its line
+        lam = -q[k] / a
+        z = y[0] * e[0] + y[1] * e[1] + y[2] * e[2]
+        perp = (y[0] - z * e[0], y[1] - z * e[1], y[2] - z * e[2])
+        d2 = perp[0] * perp[0] + perp[1] * perp[1] + perp[2] * perp[2]
+        r0 = jnp.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+        zl = z - length
+        beyond = z * zl > 0
+        denominator = r0 * r1 * (z * r1 + zl * r0)
+        across = jnp.where(
+            beyond, length * (2.0 * z - length) / jnp.where(beyond, denominator, 1.0),
+            (z / r0 - zl / r1) / jnp.where(beyond, 1.0, d2))
+        along = lam * (1.0 / r1 - 1.0 / r0)
+        term = tuple(s * p[i] + along * e[i] + lam * across * perp[i] for i in range(3))
+        acc = term if acc is None else tuple(x + dx for x, dx in zip(acc, term, strict=True))
+    assert acc is not None
+    return acc[0], acc[1], acc[2]
+
+
+__all__ = ["Deflected", "SphereDeflected", "plane_image"]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import aerodiff as ad
-from aerodiff.flow.images import Deflected, plane_image
+from aerodiff.flow.images import Deflected, SphereDeflected, plane_image
 
 
 def _unit(v):
@@ -277,16 +277,85 @@ def test_the_simulator_feels_the_images_near_the_ground_only():
 
 
 def test_scene_files_keep_the_deflection():
-    """``deflect = true`` on a [ground] or a plane obstacle reads back as written; an
+    """``deflect = true`` on a [ground], a plane or a sphere reads back as written; an
     undeflecting one writes no key."""
     flow, bodies = ad.Flow(w=ad.Uniform([1.0, 0.0, 0.0])), {"p": ad.Particles([[0.0, 0, 1]])}
     settings = ad.io.SolveSettings(t1=1.0, dt=0.01)
     def wall(deflect):
         return {"wall": ad.PlaneObstacle([5.0, 0, 0], [-1.0, 0, 0], deflect=deflect)}
 
-    for ground, obstacles in ((ad.Ground(deflect=True), wall(False)), (ad.Ground(), wall(True))):
+    ball = {"ball": ad.SphereObstacle([0.0, 0.0, 3.0], 0.5, deflect=True)}
+    for ground, obstacles in ((ad.Ground(deflect=True), wall(False)), (ad.Ground(), wall(True)),
+                              (ad.Ground(), {**wall(False), **ball})):
         scene = ad.Scene(flow, bodies, ground=ground, obstacles=obstacles)
         text = ad.io.dumps(ad.io.to_spec(scene, settings=settings))
         assert text.count("deflect = true") == 1
         back = ad.io.loads(text).scene
-        assert eqx.tree_equal(back, scene) and isinstance(back.wind, Deflected)
+        assert eqx.tree_equal(back, scene) and isinstance(back.wind, Deflected | SphereDeflected)
+
+
+SPHERE_CENTRE, SPHERE_RADIUS = np.array([0.5, -0.2, 1.0]), 0.6
+
+
+def sphere_flow():
+    """A uniform stream and a source and a sink outside the sphere."""
+    o = SPHERE_CENTRE
+    return ad.Flow(w=ad.Uniform([2.0, 0.5, -0.3]),
+                   s=ad.PointSource([o + [1.0, 0.3, 0.2], o + [-0.2, -0.9, 0.4]], [1.5, -0.7]))
+
+
+def sphere_points(n=64, seed=5):
+    dirs = np.random.default_rng(seed).normal(size=(n, 3))
+    return dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_a_sphere_turns_a_stream_and_sources_around_it(dtype):
+    """Weiss's images: v . n = 0 on the sphere (to 1e-6 of the speed in float32, 1e-14 in
+    float64), the flow unchanged far away, finite inside (to the centre) with finite
+    gradients, and within the bounds."""
+    with jax.enable_x64(dtype == "float64"):
+        flow = sphere_flow()
+        scene = ad.Scene(flow, {"p": ad.Particles([[0.0, 0, 3.0]])}, obstacles={
+            "ball": ad.SphereObstacle(SPHERE_CENTRE, SPHERE_RADIUS, deflect=True)})
+        wind = scene.wind
+        assert isinstance(wind, SphereDeflected)
+        dirs = sphere_points()
+        depth = np.random.default_rng(6).uniform(0.0, 1.0, (64, 1))
+        x = SPHERE_CENTRE + np.concatenate([SPHERE_RADIUS * dirs, 60.0 * dirs,
+                                            SPHERE_RADIUS * depth * dirs, 0 * dirs[:1]])
+        v, v_free = np.asarray(wind(jnp.asarray(x))), np.asarray(flow(jnp.asarray(x)))
+        surface = np.max(np.linalg.norm(v_free[:64], axis=-1))
+        tolerance = 1e-6 if dtype == "float32" else 1e-14
+        assert np.max(np.abs(np.sum(v[:64] * dirs, -1))) < tolerance * surface
+        assert np.max(np.abs(v[64:128] - v_free[64:128])) < 1e-5  # a doublet's 1/r^3 at 100 a
+        assert np.all(np.isfinite(v)) and np.max(np.linalg.norm(v, axis=-1)) <= wind.speed_bound()
+        if dtype == "float32":  # finite derivatives inside, to the centre
+            grad = jax.jit(jax.grad(lambda p: jnp.sum(wind(p))))(jnp.asarray(x[128:]))
+            assert np.all(np.isfinite(np.asarray(grad)))
+
+
+def test_a_sphere_keeps_the_wind_potential_outside_it(x64):
+    """Central differences of the sphere-deflected wind 5 % to 2 radii off the surface:
+    symmetric, traceless Jacobians (to their truncation error)."""
+    wind = SphereDeflected(sphere_flow(), SPHERE_CENTRE, SPHERE_RADIUS)
+    dirs = sphere_points(16, seed=7)
+    x = SPHERE_CENTRE + np.random.default_rng(8).uniform(1.05, 2.0, (16, 1)) * SPHERE_RADIUS * dirs
+    jac = jacobians(wind, x)
+    scale = np.max(np.abs(jac))
+    assert np.max(np.abs(np.trace(jac, axis1=1, axis2=2))) < 1e-7 * scale
+    assert np.max(np.abs(jac - jac.transpose(0, 2, 1))) < 1e-7 * scale
+
+
+def test_what_a_sphere_cannot_image_is_named():
+    ball = {"ball": ad.SphereObstacle(SPHERE_CENTRE, SPHERE_RADIUS, deflect=True)}
+    with pytest.raises(ValueError, match="no image in a sphere for a LineVortex"):
+        ad.Flow(v=ad.LineVortex([[3.0, 0, 0]], 1.0)).deflected(ball)
+    with pytest.raises(ValueError, match="windowed"):
+        ad.Flow(w=ad.Uniform([1.0, 0, 0], window=ad.Window(ad.Sphere([0.0, 0, 0], 1.0)))
+                ).deflected(ball)
+    with pytest.raises(ValueError, match="within its core radius of the deflecting sphere"):
+        ad.Flow(s=ad.PointSource([SPHERE_CENTRE + [0.62, 0, 0]], 1.0)).deflected(ball)
+    with pytest.raises(ValueError, match="one deflecting plane or sphere"):
+        ad.Scene(ad.Flow(w=ad.Uniform([1.0, 0, 0])), {"p": ad.Particles([[0.0, 0, 3.0]])},
+                 ground=ad.Ground(deflect=True), obstacles=ball)
