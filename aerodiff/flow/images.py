@@ -19,6 +19,9 @@ plane. Per kind (:func:`plane_image`, derived from R v(M x) and tested against i
 * a uniform stream is the wind far away, not a singularity: its image is -(U . n) n, so
   that the deflected stream is U's part along the plane. A tangential wind is unchanged
   (mirroring it, R U, would double it); a normal part cannot cross a wall and is removed.
+  A *windowed* stream is a local feature (a gust, an updraft) and is mirrored with its
+  window like any other group: away from the plane it is unchanged, and an updraft whose
+  region stands on the ground falls smoothly to no normal speed at it.
 
 A window is mirrored with its group (the image evaluates the group at M x, the window
 included), so windowed groups deflect exactly too; so do Tracks (the image is evaluated at
@@ -260,7 +263,7 @@ class Deflected(AbstractField):
         return u, v, w
 
     def _image_terms(self, group, X, mx, n, t) -> Components | None:
-        if isinstance(group, Uniform):
+        if isinstance(group, Uniform) and group.window is None:
             # the wind at infinity keeps its part along the plane (module docstring)
             g = group.velocity_terms(X, t)
             un = g[0] * n[0] + g[1] * n[1] + g[2] * n[2]

@@ -359,3 +359,18 @@ def test_what_a_sphere_cannot_image_is_named():
     with pytest.raises(ValueError, match="one deflecting plane or sphere"):
         ad.Scene(ad.Flow(w=ad.Uniform([1.0, 0, 0])), {"p": ad.Particles([[0.0, 0, 3.0]])},
                  ground=ad.Ground(deflect=True), obstacles=ball)
+
+
+def test_a_windowed_updraft_is_mirrored_with_its_window():
+    """An updraft in a box standing on a deflecting ground: no vertical speed at the ground,
+    unchanged beyond the mirrored window's reach (a local feature stays local, where an
+    unwindowed stream would lose its normal part everywhere)."""
+    window = ad.Window(ad.Box([-1.0, -1.0, 0.0], [1.0, 1.0, 3.0]), falloff=0.5)
+    flow = ad.Flow(up=ad.Uniform([0.0, 0.0, 2.0], window=window))
+    wind = Deflected(flow, [0.0, 0.0, 0.0], vertical=True)
+    z = np.array([0.0, 0.25, 0.5, 1.0, 2.0])
+    x = np.stack([0 * z + 0.3, 0 * z - 0.2, z], -1)
+    v = np.asarray(wind(x))
+    np.testing.assert_allclose(v[0], 0.0, atol=1e-7)
+    assert 0.0 < v[1, 2] < 2.0
+    np.testing.assert_allclose(v[2:], np.asarray(flow(x))[2:], atol=1e-7)
