@@ -152,7 +152,7 @@ def residual_function(targets: Sequence[AbstractTarget], free: FreeParameters,
     def residuals(y: PyTree, base: Scene) -> tuple[Array, tuple[Array, Array, Array]]:
         s = free.apply(base, y)
         if gradients == "shadow":
-            trajs = [shadow_trajectory(tr, s.flow, s.gravity, shadow_rate)
+            trajs = [shadow_trajectory(tr, s.wind, s.gravity, shadow_rate)
                      for tr in sim.during(jax.lax.stop_gradient(s))]
         else:
             trajs = sim.during(s)

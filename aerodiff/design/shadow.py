@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._checks import positive_number
-from ..flow.field import Flow
+from ..flow.primitives import AbstractField
 from ..sim import Trajectory
 
 DEFAULT_SHADOW_RATE = 1.0
@@ -43,14 +43,14 @@ def check_shadow_rate(rate, where: str = "shadow_rate") -> float:
     return positive_number(where, rate, "(1/s)")
 
 
-def shadow_trajectory(traj: Trajectory, flow: Flow, gravity: Float[Array, "3"],
+def shadow_trajectory(traj: Trajectory, flow: AbstractField, gravity: Float[Array, "3"],
                       rate: float = DEFAULT_SHADOW_RATE) -> Trajectory:
     """``traj`` with each body's centroid replaced by its shadow particle.
 
     Arguments:
         traj: a simulated trajectory (its values are kept; its derivatives are dropped).
         flow: the flow whose parameters the derivatives are taken with respect to (the same
-            flow that moved ``traj``'s bodies).
+            wind that moved ``traj``'s bodies: the scene's ``wind``, deflected or not).
         gravity: (3,) m/s^2.
         rate: the shadow particles' drag rate in 1/s (> 0).
 
@@ -73,8 +73,7 @@ def shadow_trajectory(traj: Trajectory, flow: Flow, gravity: Float[Array, "3"],
         def step(carry, k, x_frames=x_frames, v_frames=v_frames):
             x, v = carry
             dt = h[k]
-            # Flow.velocity's t is unannotated (inferred float); it takes a traced time
-            u = flow.velocity(x, times[k])
+            u = flow(x, times[k])  # (a Flow's or a deflected wind's velocity at x, t)
             v_new = v + dt * (rate * (u - v) + gravity[None])
             # Forward values are the body's own; the corrections carry no derivatives.
             v_new = v_new + jax.lax.stop_gradient(v_frames[k] - v_new)
