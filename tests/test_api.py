@@ -283,8 +283,8 @@ SIGNATURES = {
         '"Float[Array, \' R\']"'
     ),
     'aerodiff.design.shadow_trajectory': (
-        '(traj: \'Trajectory\', flow: \'Flow\', gravity: "Float[Array, \'3\']", rate:'
-        " 'float' = 1.0) -> 'Trajectory'"
+        '(traj: \'Trajectory\', flow: \'AbstractField\', gravity: "Float[Array, \'3\']", '
+        "rate: 'float' = 1.0) -> 'Trajectory'"
     ),
 }
 
