@@ -107,7 +107,7 @@ def value_and_grad_times(n: int, t1: float, repeats: int) -> dict:
     out = {}
     for name, (flow, fwd, vg) in fns.items():
         t0 = time.perf_counter()
-        value, g = jax.block_until_ready(vg(flow))
+        _, g = jax.block_until_ready(vg(flow))
         out[name] = {"vg_compile_s": time.perf_counter() - t0, "vg": [], "fwd": [],
                      "grad_finite": bool(all(jnp.all(jnp.isfinite(a)) for a in
                                              jax.tree.leaves(eqx.filter(g, eqx.is_array))))}
