@@ -53,12 +53,14 @@ _Q = (105.0 / 16, -189.0 / 16, 135.0 / 16, -35.0 / 16)
 
 def line_radial(r2, core, profile: str):
     """h(r2) and dh/dr2 for line primitives. ``r2`` any shape, ``core`` broadcastable."""
+    if profile == "softened":
+        # finite for every core whose square is a normal float (the other profiles below
+        # work in powers of 1 / R_c); this form's reverse pass is the cheapest (the peers'
+        # value+gradient ran 20% slower with h = R_c^-2 / (1 + r2 R_c^-2))
+        h = 1.0 / (r2 + core * core)
+        return h, -h * h
     inv_c = 1.0 / core
     inv_c2 = inv_c * inv_c
-    if profile == "softened":
-        # 1 / (r2 + c2) = inv_c2 / (1 + s): no power of the core below inv_c2
-        h = inv_c2 / (1.0 + r2 * inv_c2)
-        return h, -h * h
     s = r2 * inv_c2
     if profile == "compact":
         inside = s < 1.0
