@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import statistics
 import time
 
@@ -194,11 +193,7 @@ def main():
         res["statistics"] = motion_statistics(a.stats_n)
         for k, r in res["statistics"].items():
             C.log(f"  {k}: {r}")
-    text = json.dumps(res, indent=1)
-    if a.out:
-        with open(a.out, "w") as fh:
-            fh.write(text)
-    print(text)
+    C.print_json(res, a.out, indent=1)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,6 @@ compiled on its own and timed (median of ``--repeats`` after a warm-up):
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 
@@ -163,11 +162,7 @@ def main():
               f"(compile {out['parts'][name]['compile_s']:.1f} s)")
     step_s = out["parts"]["step"]["median_s"]
     out["share_of_step"] = {k: v["median_s"] / step_s for k, v in out["parts"].items()}
-    text = json.dumps(out, indent=1)
-    if a.out:
-        with open(a.out, "w") as fh:
-            fh.write(text)
-    print(text)
+    C.print_json(out, a.out, indent=1)
 
 
 if __name__ == "__main__":
