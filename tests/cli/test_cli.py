@@ -360,12 +360,18 @@ def test_interrupts_are_held_until_a_design_file_is_whole():
     from aerodiff.cli._safe import interrupts_held
 
     finished = []
-    with pytest.raises(KeyboardInterrupt):
-        with interrupts_held():
-            os.kill(os.getpid(), signal.SIGINT)
-            finished.append(True)  # the block runs to its end first
-    assert finished == [True]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Python's own handler for the test: a runner may start the tests with SIGINT ignored
+    # (a background job, nohup), which interrupts_held must restore as it found it
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts_held():
+                os.kill(os.getpid(), signal.SIGINT)
+                finished.append(True)  # the block runs to its end first
+        assert finished == [True]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_solved_scene_file_holds_the_solved_design(solved):
