@@ -88,9 +88,9 @@ def animate(traj: Trajectory, group: str, path, *, fps: float = 24, frames=None,
         drawer.legend(drawer.scale)
     if projection != "3d":
         if flow is not None:
-            from .body_paths import _glyphs
+            from .glyphs import glyphs_beneath
 
-            _glyphs(ax, flow, projection, _view_box(ax, projection), float(shots.times[0]),
+            glyphs_beneath(ax, flow, projection, _view_box(ax, projection), float(shots.times[0]),
                     pad=-0.02)
     _write(fig, drawer, path, fps, dpi, exe, progress)
     return path

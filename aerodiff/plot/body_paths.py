@@ -16,9 +16,9 @@ from ._axes import (
     last_finite,
 )
 from ._outcomes import MET_COLOUR, body_outcome, keyframe_positions, target_name
+from .glyphs import glyphs_beneath
 from .outlines import regions
 
-GLYPH_SIZE = 0.011
 """The primitives' glyphs' radius on a trajectory plot, as a fraction of the paths' longer
 extent: small beside the paths and the targets they are drawn over."""
 
@@ -94,7 +94,7 @@ def trajectories(traj: Trajectory, group: str, ax=None, *, projection: str = "xz
         handles += ax.get_legend_handles_labels()[0][n_before:]
         handles += _keyframe_markers(ax, targets, traj, group, axes_idx)
     if flow is not None and projection != "3d":
-        _glyphs(ax, flow, projection, centroids, float(times[0]) if times.size else 0.0)
+        glyphs_beneath(ax, flow, projection, centroids, float(times[0]) if times.size else 0.0)
     label_axes(ax, projection)
     if title is None:
         span = f"{times[0]:.3g}-{times[-1]:.3g} s" if times.size else ""
@@ -151,31 +151,3 @@ def _keyframe_markers(ax, targets, traj: Trajectory, group: str, axes_idx) -> li
                                   label=f"bodies at t = {target.time:g} s "
                                         f"({target_name(target)}: {int(met.sum())} in)"))
     return handles
-
-
-def _glyphs(ax, flow, projection: str, centroids: np.ndarray, t: float,
-            pad: float = 0.0) -> None:
-    """The flow's primitives as glyphs (uniform flows' arrows in the upper left corner of
-    the extent of ``centroids`` and the primitives, widened by ``pad`` of its longer side),
-    lighter than and beneath the bodies: they say what makes the flow, the bodies are the
-    subject."""
-    from ..flow.analysis import plane_frame, primitive_points
-    from .glyphs import draw_glyphs
-
-    i, j = PROJECTIONS[projection]
-    finite = centroids[np.all(np.isfinite(centroids), axis=-1)]
-    frame = plane_frame(projection, "trajectories")
-    points = primitive_points(flow, frame, t)
-    uv = np.array([frame.coordinates(p.point) for p in points]).reshape(-1, 2)
-    both = np.concatenate([finite[:, [i, j]], uv]) if finite.size else uv
-    if both.size == 0:
-        return
-    lo, hi = both.min(0), both.max(0)
-    pad = pad * max(float(np.max(hi - lo)), 0.2)
-    extent = (float(lo[0] - pad), float(hi[0] + pad), float(lo[1] - pad), float(hi[1] + pad))
-    before = set(map(id, ax.get_children()))
-    draw_glyphs(ax, flow, frame, points, extent, t, GLYPH_SIZE, True)
-    for artist in ax.get_children():
-        if id(artist) not in before and (artist.get_gid() or "").startswith("glyph:"):
-            artist.set_zorder(2.5)
-            artist.set_alpha(0.7)

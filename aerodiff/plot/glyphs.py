@@ -24,6 +24,10 @@ from ..flow.primitives import (
     Uniform,
 )
 from ..tracks import evaluate
+from ._axes import PROJECTIONS
+
+GLYPH_SIZE = 0.011
+"""Glyph size on trajectory plots and the animation, as a fraction of the view."""
 
 GLYPH_COLOURS = {"source": "tab:red", "sink": "tab:blue", "vortex": "indigo",
                  "spiral": "indigo", "doublet": "darkgreen", "uniform": "k", "other": "0.3"}
@@ -195,3 +199,30 @@ def _uniform_glyph(ax, name, velocity, frame: PlaneFrame, extent: Extent, r, slo
     ax.text(anchor[0] + 2.0 * r, anchor[1], text, fontsize=7,
             va="center", gid=gid, zorder=7,
             bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.7))
+
+
+def glyphs_beneath(ax, flow, projection: str, centroids: np.ndarray, t: float,
+                   pad: float = 0.0) -> None:
+    """The flow's primitives as glyphs (uniform flows' arrows in the upper left corner of
+    the extent of ``centroids`` and the primitives, widened by ``pad`` of its longer side),
+    lighter than and beneath the bodies: they say what makes the flow, the bodies are the
+    subject."""
+    from ..flow.analysis import plane_frame, primitive_points
+
+    i, j = PROJECTIONS[projection]
+    finite = centroids[np.all(np.isfinite(centroids), axis=-1)]
+    frame = plane_frame(projection, "trajectories")
+    points = primitive_points(flow, frame, t)
+    uv = np.array([frame.coordinates(p.point) for p in points]).reshape(-1, 2)
+    both = np.concatenate([finite[:, [i, j]], uv]) if finite.size else uv
+    if both.size == 0:
+        return
+    lo, hi = both.min(0), both.max(0)
+    pad = pad * max(float(np.max(hi - lo)), 0.2)
+    extent = (float(lo[0] - pad), float(hi[0] + pad), float(lo[1] - pad), float(hi[1] + pad))
+    before = set(map(id, ax.get_children()))
+    draw_glyphs(ax, flow, frame, points, extent, t, GLYPH_SIZE, True)
+    for artist in ax.get_children():
+        if id(artist) not in before and (artist.get_gid() or "").startswith("glyph:"):
+            artist.set_zorder(2.5)
+            artist.set_alpha(0.7)
