@@ -233,7 +233,10 @@ def _as_tuple(faces: np.ndarray) -> tuple[tuple[int, int, int], ...]:
 def _factorised(vertices: Array, faces: tuple[tuple[int, int, int], ...]):
     """The influence matrix (F, F) and its LU factorisation (a lineax state)."""
     matrix = _matrix(vertices, np.asarray(faces, np.int64))
-    return matrix, lx.LU().init(lx.MatrixLinearOperator(matrix), {})
+    # lineax stops the state's gradient (it differentiates through the matrix): stopping it
+    # here keeps the factorisation's derivative out of compiled gradients
+    stopped = lx.MatrixLinearOperator(jax.lax.stop_gradient(matrix))
+    return matrix, lx.LU().init(stopped, {})
 
 
 def _matrix(vertices: Array, faces: np.ndarray) -> Array:
@@ -334,7 +337,7 @@ class PanelDeflected(AbstractField):
         shape = jnp.shape(X[0])
         dtype = jnp.result_type(X[0], self.vertices)
         x = jnp.stack([jnp.broadcast_to(c, shape).astype(dtype).reshape(-1) for c in X], -1)
-        v = _panel_velocity(self, x, t)
+        v = _panel_velocity(self.vertices, self.faces, self.panel_strengths(t), x)
         return v[:, 0].reshape(shape), v[:, 1].reshape(shape), v[:, 2].reshape(shape)
 
     def velocity_terms(self, X: Components, t) -> Components:
@@ -367,10 +370,11 @@ def _solve(field: PanelDeflected, t) -> Array:
 
 
 @eqx.filter_jit
-def _panel_velocity(field: PanelDeflected, x: Array, t) -> Array:
-    """The panels' velocity (P, 3) at points x (P, 3), in blocks of POINT_BLOCK points."""
-    sigma = field.panel_strengths(t)
-    g = field._geometry()
+def _panel_velocity(vertices: Array, faces: tuple[tuple[int, int, int], ...], sigma: Array,
+                    x: Array) -> Array:
+    """The panels' velocity (P, 3) at points x (P, 3) for densities sigma (F,), in blocks of
+    POINT_BLOCK points (compiled once per mesh and number of points, whatever the flow)."""
+    g = _geometry(vertices, np.asarray(faces, np.int64))
     sm = [sigma[:, None] * g.edge_normals[:, k] for k in range(3)]
     sn = sigma[:, None] * g.normals
 
