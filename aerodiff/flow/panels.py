@@ -324,6 +324,15 @@ class PanelDeflected(AbstractField):
         centroids at time t s (one LU back-substitution)."""
         return _solve(self, t)
 
+    def at(self, t: float | Array) -> PanelDeflected:
+        """This field with the strengths solved at time t s stored: for evaluating several
+        point sets at one time (a simulator's body groups) with one solve. Valid at t only
+        when the flow has Tracks; itself when it has none."""
+        if self.strengths is not None:
+            return self
+        return eqx.tree_at(lambda f: f.strengths, self, self.solve(t),
+                           is_leaf=lambda leaf: leaf is None)
+
     def panel_strengths(self, t: float | Array = 0.0) -> Float[Array, " F"]:
         """sigma (F,) m/s at time t: the stored solution, or solved now for a Track flow."""
         return self.solve(t) if self.strengths is None else self.strengths
