@@ -78,24 +78,38 @@ def contact_accelerations(contact: Contact, distance, gradient, v, h) -> Array:
     never pulling inward; friction is regularised below ``slip_speed`` and its rate capped
     so that it stops a sliding point within a step but never reverses it.
     """
+    a = contact_components(contact, distance, tuple(jnp.moveaxis(gradient, -1, 0)),
+                           tuple(jnp.moveaxis(v, -1, 0)), h)
+    return jnp.stack(a, -1)
+
+
+def contact_components(contact: Contact, distance, gradient, v, h
+                       ) -> tuple[Array, Array, Array]:
+    """:func:`contact_accelerations` on components: ``gradient`` and ``v`` are 3-tuples of
+    arrays shaped as ``distance``, and so is the acceleration (m/s^2) returned. (Stacked
+    (..., 3) arrays made XLA:CPU recompute a mesh's distances for every component.)"""
     w = contact.softness
     depth_over_w = -distance / w
     penetration = w * jax.nn.softplus(depth_over_w)
     touching = jax.nn.sigmoid(depth_over_w)
-    n = _direction(gradient)
-    vn = jnp.sum(v * n, -1)
+    # the gradient normalised, zero where it vanishes. Not ``unit``: its floor's
+    # derivative overflows float32 at a zero vector, and the contact's derivatives at a
+    # sphere's centre would be NaN
+    g2 = _dot(gradient, gradient)
+    norm = jnp.where(g2 > 0, jnp.sqrt(jnp.where(g2 > 0, g2, 1.0)), 0.0)
+    inv = 1.0 / jnp.maximum(norm, 1e-6)
+    n = tuple(c * inv for c in gradient)
+    vn = _dot(v, n)
     normal = jnp.maximum(contact.stiffness * penetration - contact.damping * touching * vn, 0.0)
-    vt = v - vn[..., None] * n
-    slip2 = jnp.sum(vt * vt, -1) + contact.slip_speed**2
+    vt = tuple(vi - vn * ni for vi, ni in zip(v, n, strict=True))
+    slip2 = _dot(vt, vt) + contact.slip_speed**2
     rate = contact.friction * normal * jax.lax.rsqrt(slip2)
     rate = rate / (1.0 + rate * h)
-    return normal[..., None] * n - rate[..., None] * vt
+    return tuple(normal * ni - rate * ti for ni, ti in zip(n, vt, strict=True))
 
 
 def _direction(g):
-    """``g`` (..., 3) normalised, zero where it vanishes. Not ``unit``: its floor's
-    derivative overflows float32 at a zero vector, and the contact's derivatives at a
-    sphere's centre would be NaN."""
+    """``g`` (..., 3) normalised, zero where it vanishes (as in :func:`contact_components`)."""
     return g / jnp.maximum(safe_norm(g, keepdims=True), 1e-6)
 
 
@@ -180,13 +194,11 @@ class AbstractObstacle(AbstractRegion):
     def accelerations(self, x, v, h, t=0.0) -> tuple[Array, Array, Array]:
         """Contact acceleration (m/s^2) of points given as components x, v (3-tuples of
         arrays of shape S), for a step of h s from time t s."""
-        xs, vs = jnp.stack(x, -1), jnp.stack(v, -1)
-        d, g = self.distance_and_gradient(xs, t)
+        d, g = self.distance_and_gradient(jnp.stack(x, -1), t)
         u = self.velocity(t)
         if u is not None:  # a moving solid: friction and damping see the relative velocity
-            vs = vs - u.reshape((1,) * (vs.ndim - 1) + (3,))
-        a = contact_accelerations(self.contact, d, g, vs, h)
-        return a[..., 0], a[..., 1], a[..., 2]
+            v = tuple(vi - u[i] for i, vi in enumerate(v))
+        return contact_components(self.contact, d, tuple(jnp.moveaxis(g, -1, 0)), v, h)
 
 
 def _contact(owner: str, contact) -> Contact:
@@ -412,9 +424,10 @@ def _cross(u, v):
     return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
 
 
-def _triangle_distance2(p, a, b, c):
+def _triangle_distance2(p, a, b, c, *, xp=jnp):
     """Squared distances from points p to triangles a, b, c (component tuples whose arrays
-    broadcast: (P, 1) against (1, F) pairs every point with every triangle).
+    broadcast: (P, 1) against (1, F) pairs every point with every triangle); ``xp`` is
+    ``jax.numpy`` or, for the grid built at construction, ``numpy``.
 
     Inside a triangle's prism the distance is to its plane, else to the nearest edge
     (Quilez's formulation: every branch is finite, so ``jnp.where`` differentiates safely).
@@ -424,16 +437,42 @@ def _triangle_distance2(p, a, b, c):
     nor = _cross(ba, ac)
 
     def edge(e, q):
-        t = jnp.clip(_dot(e, q) / _dot(e, e), 0.0, 1.0)
+        t = xp.clip(_dot(e, q) / _dot(e, e), 0.0, 1.0)
         r = (e[0] * t - q[0], e[1] * t - q[1], e[2] * t - q[2])
         return _dot(r, r)
 
+    inside = (xp.sign(_dot(_cross(ba, nor), pa)) + xp.sign(_dot(_cross(cb, nor), pb))
+              + xp.sign(_dot(_cross(ac, nor), pc))) >= 2.0
+    to_edges = xp.minimum(xp.minimum(edge(ba, pa), edge(cb, pb)), edge(ac, pc))
+    to_plane = _dot(nor, pa) ** 2 / _dot(nor, nor)
+    return xp.where(inside, to_plane, to_edges)
+
+
+
+def _closest_point(p, a, b, c):
+    """The points of triangles a, b, c nearest to points p (component tuples of arrays of
+    one shape): the foot on the plane inside the triangle's prism, else on the nearest
+    edge (as :func:`_triangle_distance2`, whose distance it gives; continuous in p)."""
+    ba, cb, ac = _sub(b, a), _sub(c, b), _sub(a, c)
+    pa, pb, pc = _sub(p, a), _sub(p, b), _sub(p, c)
+    nor = _cross(ba, ac)
+
+    def edge(o, e, q):
+        t = jnp.clip(_dot(e, q) / _dot(e, e), 0.0, 1.0)
+        foot = (o[0] + e[0] * t, o[1] + e[1] * t, o[2] + e[2] * t)
+        r = _sub(p, foot)
+        return foot, _dot(r, r)
+
     inside = (jnp.sign(_dot(_cross(ba, nor), pa)) + jnp.sign(_dot(_cross(cb, nor), pb))
               + jnp.sign(_dot(_cross(ac, nor), pc))) >= 2.0
-    to_edges = jnp.minimum(jnp.minimum(edge(ba, pa), edge(cb, pb)), edge(ac, pc))
-    to_plane = _dot(nor, pa) ** 2 / _dot(nor, nor)
-    return jnp.where(inside, to_plane, to_edges)
-
+    (q1, d1), (q2, d2), (q3, d3) = edge(a, ba, pa), edge(b, cb, pb), edge(c, ac, pc)
+    first = d1 <= d2
+    q12 = tuple(jnp.where(first, u, w) for u, w in zip(q1, q2, strict=True))
+    second = jnp.minimum(d1, d2) <= d3
+    on_edge = tuple(jnp.where(second, u, w) for u, w in zip(q12, q3, strict=True))
+    s = _dot(nor, pa) / _dot(nor, nor)
+    foot = (p[0] - nor[0] * s, p[1] - nor[1] * s, p[2] - nor[2] * s)
+    return tuple(jnp.where(inside, u, w) for u, w in zip(foot, on_edge, strict=True))
 
 def _winding_number(p, a, b, c):
     """The generalised winding number around points p of triangles a, b, c (component
@@ -444,6 +483,100 @@ def _winding_number(p, a, b, c):
     num = _dot(a, _cross(b, c))
     den = la * lb * lc + _dot(a, b) * lc + _dot(b, c) * la + _dot(c, a) * lb
     return jnp.sum(2.0 * jnp.arctan2(num, den), axis=1) / (4.0 * jnp.pi)
+
+
+# The contact's mesh distances go through a uniform grid of candidate triangles, built once
+# from the vertices at construction: each point then measures K triangles (those of its
+# cell), not all F (10,000 points on a 200-triangle sheet: see benchmarks/README.md).
+GRID_MIN_FACES = 24  # fewer triangles: measuring them all is as cheap as the grid's gathers
+GRID_MAX_CELLS = 65_536
+GRID_SLACK = 0.02  # m the vertices may move (a solve) before the contact measures them all
+TAIL_SOFTNESSES = 40.0  # the contact's softplus beyond this many softnesses: below 4e-18
+
+
+class CellGrid:
+    """Candidate triangles per cell of a uniform grid over a mesh, built from concrete
+    vertices (numpy, static): every triangle within ``cover`` m of a cell is listed in it.
+
+    Attributes:
+        origin: (3,) m, the grid's low corner; ``cell``: the cell's edge, m;
+        ``dims``: cells along x, y, z; ``cover``: m (see :meth:`MeshObstacle.accelerations`);
+        ``vertices``: (V, 3) m, the vertices it was built from; ``table``: (cells + 1, K)
+        triangle indices, padded with F (none); its last row, for points off the grid, is
+        all padding.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, cover: float):
+        v = np.asarray(vertices, np.float64)
+        f = np.asarray(faces)
+        tri = v[f]  # (F, 3, 3)
+        lo, hi = v.min(0) - cover, v.max(0) + cover
+        edge = np.median(np.linalg.norm(tri - np.roll(tri, 1, 1), axis=-1))
+        best = None
+        for size in edge * np.array([0.25, 0.5, 1.0, 2.0]):
+            dims = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
+            if int(np.prod(dims)) > GRID_MAX_CELLS:
+                continue
+            table = _cell_lists(tri, lo, size, dims, cover)
+            if best is None or table.shape[1] < best[2].shape[1]:
+                best = (size, dims, table)
+        if best is None:  # the finest tried is too fine for the cap: the coarsest that fits
+            size = float(np.max((hi - lo) / np.cbrt(GRID_MAX_CELLS))) * 1.001
+            dims = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
+            best = (size, dims, _cell_lists(tri, lo, size, dims, cover))
+        self.origin = lo
+        self.cell = float(best[0])
+        self.dims = tuple(int(n) for n in best[1])
+        self.cover = float(cover)
+        self.vertices = v
+        self.table = best[2]
+        self._key = (self.origin.tobytes(), self.cell, self.dims, self.cover,
+                     self.vertices.tobytes(), self.table.tobytes())
+
+    @property
+    def candidates(self) -> int:
+        """K, the triangles each point measures."""
+        return self.table.shape[1]
+
+    def __eq__(self, other):
+        return isinstance(other, CellGrid) and self._key == other._key
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __repr__(self):
+        return f"CellGrid(dims={self.dims}, cell={self.cell:.3g}, K={self.candidates})"
+
+
+def _cell_lists(tri: np.ndarray, lo: np.ndarray, size: float, dims: np.ndarray,
+                cover: float) -> np.ndarray:
+    """(cells + 1, K) int32: each cell's triangles within ``cover`` of some point of it (by
+    the distance from its centre, less its half diagonal), padded with F."""
+    # the margin: a float32 point on a cell's face may be counted in its neighbour
+    n_faces, reach = len(tri), cover + (0.5 * np.sqrt(3.0) + 1e-3) * size
+    cells, faces = [], []
+    for j in range(n_faces):  # each triangle's cells, within its box grown by the reach
+        i0 = np.clip(np.floor((tri[j].min(0) - reach - lo) / size).astype(int), 0, dims - 1)
+        i1 = np.clip(np.floor((tri[j].max(0) + reach - lo) / size).astype(int), 0, dims - 1)
+        axes = (np.arange(a, b + 1) for a, b in zip(i0, i1, strict=True))
+        ijk = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        cells.append(ijk)
+        faces.append(np.full(len(ijk), j))
+    ijk, face = np.concatenate(cells), np.concatenate(faces)
+    centre = lo + (ijk + 0.5) * size
+    d2 = _triangle_distance2(tuple(centre.T), *(tuple(tri[face, i].T) for i in range(3)),
+                             xp=np)
+    keep = d2 <= reach**2
+    flat = np.asarray(np.ravel_multi_index(tuple(ijk[keep].T), tuple(dims)))
+    face = face[keep]
+    n_cells = int(np.prod(dims))
+    counts = np.bincount(flat, minlength=n_cells)
+    order = np.argsort(flat, kind="stable")
+    flat, face = flat[order], face[order]
+    rank = np.arange(len(flat)) - np.repeat(np.cumsum(counts) - counts, counts)
+    table = np.full((n_cells + 1, max(int(counts.max(initial=0)), 1)), n_faces, np.int32)
+    table[flat, rank] = face
+    return table
 
 
 class MeshObstacle(AbstractObstacle):
@@ -459,6 +592,11 @@ class MeshObstacle(AbstractObstacle):
         closed: whether the faces bound a volume (every edge shared by two faces): then
             the distance is negative inside, by the winding number.
         contact: the :class:`Contact`; default ``Contact()``.
+
+    An open mesh of at least ``GRID_MIN_FACES`` triangles with concrete vertices gets a
+    :class:`CellGrid` (``grid``, static), through which its contact measures each point
+    against a few triangles (see :meth:`accelerations`); distances and normals asked for
+    directly measure every triangle.
     """
 
     vertices: Float[Array, "V 3"]
@@ -466,6 +604,7 @@ class MeshObstacle(AbstractObstacle):
     thickness: Float[Array, ""]
     contact: Contact
     closed: bool = eqx.field(static=True)
+    grid: CellGrid | None = eqx.field(static=True)
 
     def __init__(self, vertices, faces, thickness=None, closed: bool = False,
                  contact: Contact | None = None):
@@ -510,6 +649,11 @@ class MeshObstacle(AbstractObstacle):
                                  f"({len(bad)} such edges); pass closed=False for an open "
                                  "sheet")
         self.contact = _contact("MeshObstacle", contact)
+        self.grid = None
+        if not closed and len(self.faces) >= GRID_MIN_FACES and \
+                is_concrete((self.vertices, self.thickness, self.contact.softness)):
+            self.grid = CellGrid(np.asarray(self.vertices), f,
+                                 float(_needed_cover(self)) + GRID_SLACK)
 
     def _pose_field(self):
         return None  # its vertices place it; they are not keyframed
@@ -544,13 +688,108 @@ class MeshObstacle(AbstractObstacle):
     def distance_and_gradient(self, x: Float[ArrayLike, "... 3"], t=0.0
                               ) -> tuple[Float[Array, "..."], Float[Array, "... 3"]]:
         """The signed distance (...,) m and its gradient (..., 3), finite everywhere."""
-        # each distance depends on its own point only: one pull-back gives every gradient
-        d, pullback = jax.vjp(self._distances, jnp.asarray(x))
-        return d, pullback(jnp.ones_like(d))[0]
+        return _value_and_gradient(self._distances, jnp.asarray(x))
 
     def extent(self):
         v, half = np.asarray(self.vertices, float), 0.5 * float(self.thickness)
         return v.min(0) - half, v.max(0) + half
+
+    def accelerations(self, x, v, h, t=0.0) -> tuple[Array, Array, Array]:
+        """Contact acceleration (m/s^2) of points given as components x, v (3-tuples of
+        arrays of shape S), for a step of h s.
+
+        An open mesh of at least ``GRID_MIN_FACES`` triangles measures each point against
+        the K triangles its cell of :attr:`grid` lists: exact wherever the point is within
+        ``cover - shift`` m of the mid-surface (``shift``, m: how far the vertices have
+        moved since construction), that distance beyond it, where the contact's force is
+        below float32's resolution (``TAIL_SOFTNESSES`` softnesses past the surface).
+        Where the vertices, the thickness or the softness have changed more than the grid
+        allows, every point measures every triangle (exact, F / K times slower).
+        """
+        if self.grid is None:
+            return super().accelerations(x, v, h, t)
+        d, g = self._grid_distance_and_gradient(x)
+        return contact_components(self.contact, d, g, v, h)
+
+    def _grid_distance_and_gradient(self, x):
+        """Signed distances (S) m and their gradients (a 3-tuple of (S)) of points given as
+        components x (a 3-tuple of arrays of shape S): from the mid-surface min(exact,
+        cover - shift) through the grid, exact where the grid no longer fits; less half the
+        thickness."""
+        grid = self.grid
+        assert grid is not None
+        shape = jnp.shape(x[0])
+        p = tuple(jnp.ravel(c) for c in x)
+        f = np.asarray(self.faces)
+        packed = jnp.concatenate([self.vertices[f[:, i]] for i in range(3)], axis=1)  # (F, 9)
+        shift = jnp.max(safe_norm(self.vertices - jnp.asarray(grid.vertices,
+                                                                self.vertices.dtype)))
+        fits = shift + _needed_cover(self) <= grid.cover
+        fixed = jax.lax.stop_gradient((p, packed))
+        # only the search is conditional: the distance below fuses with the contact (the
+        # whole of it in the branch ran 2x slower)
+        nearest = jax.lax.cond(fits, lambda *a: _nearest_listed(grid, *a), _nearest_of_all,
+                               *fixed)
+        # nine (P,) gathers, not one (P, 9): its cotangent, stacked in one fusion, had
+        # XLA:CPU recompute the contact's derivatives for each column (value+gradient 10x
+        # slower)
+        cols = [jnp.take(packed[:, j], nearest, mode="clip") for j in range(9)]
+        q = _closest_point(p, *(tuple(cols[3 * i + j] for j in range(3)) for i in range(3)))
+        r = _sub(p, q)
+        r2 = _dot(r, r)
+        dist = _safe_sqrt(r2)
+        inv = jnp.where(r2 > 0, jax.lax.rsqrt(jnp.where(r2 > 0, r2, 1.0)), 0.0)
+        far = jax.lax.stop_gradient(jnp.where(fits, grid.cover - shift, jnp.inf))
+        near = (nearest < len(self.faces)) & (dist < far)
+        dist = jnp.where(near, dist, far) - 0.5 * self.thickness
+        grad = tuple(jnp.where(near, c * inv, 0.0).reshape(shape) for c in r)
+        return dist.reshape(shape), grad
+
+
+def _nearest_listed(grid: CellGrid, p, packed):
+    """The index (P,) of the nearest triangle that each point's cell lists (F where it lists
+    none), for points p (3-tuple of (P,)) and triangles packed (F, 9) (a, b, c)."""
+    n_faces = packed.shape[0]
+    cell = jnp.zeros(p[0].shape, jnp.int32)
+    on = jnp.ones(p[0].shape, bool)
+    for i in range(3):
+        j = jnp.floor((p[i] - grid.origin[i]) / grid.cell).astype(jnp.int32)
+        on = on & (j >= 0) & (j < grid.dims[i])
+        cell = cell * grid.dims[i] + j
+    # off the grid: its last row, all padding; mode="clip" gathers measured 3x faster
+    cell = jnp.where(on, cell, grid.table.shape[0] - 1)
+    listed = jnp.take(jnp.asarray(grid.table), cell, axis=0, mode="clip")  # (P, K)
+    # a running minimum over the K columns: argmin's reduction ran 5x slower
+    best, nearest = jnp.full(p[0].shape, jnp.inf, p[0].dtype), listed[:, 0]
+    for k in range(grid.candidates):
+        rows = jnp.take(packed, listed[:, k], axis=0, mode="clip")
+        d2 = _triangle_distance2(p, *(tuple(rows[:, 3 * i + j] for j in range(3))
+                                      for i in range(3)))
+        closer = (listed[:, k] < n_faces) & (d2 < best)
+        best, nearest = jnp.where(closer, d2, best), jnp.where(closer, listed[:, k], nearest)
+    return nearest
+
+
+def _nearest_of_all(p, packed):
+    """The index (P,) of the nearest of all triangles (as :func:`_nearest_listed`)."""
+    d2 = _triangle_distance2(tuple(c[:, None] for c in p),
+                             *(tuple(packed[None, :, 3 * i + j] for j in range(3))
+                               for i in range(3)))
+    return jnp.argmin(d2, axis=1).astype(jnp.int32)
+
+
+def _needed_cover(mesh: MeshObstacle):
+    """How far from the mid-surface, m, the contact must see exact distances: half the
+    thickness, then its softplus's tail (at least 1 cm)."""
+    tail = jnp.maximum(TAIL_SOFTNESSES * mesh.contact.softness, 0.01)
+    return 0.5 * mesh.thickness + tail
+
+
+def _value_and_gradient(distances, x):
+    """``distances(x)`` (...,) and its gradient w.r.t. x (..., 3), when each distance
+    depends on its own point only (one pull-back)."""
+    d, pullback = jax.vjp(distances, x)
+    return d, pullback(jnp.ones_like(d))[0]
 
 
 def _safe_sqrt(x):

@@ -10,7 +10,10 @@
   the stability check chooses for the scene with the bin (so the ratio is the cost per
   step); the substeps each scene would need are recorded too.
 - ``mesh``: ``--particles`` particles falling through a wind onto a 200-triangle wavy sheet
-  (a 10 x 10 grid of quads), with and without it, per step.
+  (a 10 x 10 grid of quads), with and without it, per step: forward over ``--t1`` s and
+  value+gradient (mean squared distance of the final positions from (1, 0, 0.5), w.r.t.
+  the flow) over ``--vg-t1`` s; ``--all-triangles`` adds the sheet measuring every
+  triangle (the contact without its grid).
 - ``crossings``: ``--shots`` particles per shape and speed (1, 3, 10 m/s; a quarter
   head-on, the rest up to 75 degrees off the normal) fired at both faces of the bin's wall,
   its floor from both sides, and an open pyramid's faces, edges, apex and rim, every step
@@ -21,10 +24,19 @@
 from __future__ import annotations
 
 import argparse
+import pathlib
+import sys
 import time
 
-import _common as C
 import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import _common as C  # noqa: E402
+
+from tests.shots import fire  # noqa: E402
 
 DT = 1 / 240
 SPEEDS = (1.0, 3.0, 10.0)
@@ -43,7 +55,8 @@ def bin_scenes(n: int):
 
 def timed_pair(scenes: dict, t1: float, substeps: int, repeats: int, vg_t1: float | None,
                target) -> dict:
-    """Forward (and value+gradient) of each scene at the same substeps, interleaved."""
+    """Forward (and value+gradient) of each scene at the same substeps, one after the
+    other; the ratios of the second and later scenes to the first."""
     import equinox as eqx
     import jax
     import jax.numpy as jnp
@@ -77,10 +90,11 @@ def timed_pair(scenes: dict, t1: float, substeps: int, repeats: int, vg_t1: floa
                 loss(scene.flow)), repeats)
             row.update(vg_median_s=vg["median_s"], vg_compile_s=vg["compile_s"])
         out[name] = row
-    plain, solid = (out[name] for name in scenes)
-    solid["forward_ratio"] = solid["forward_median_s"] / plain["forward_median_s"]
-    if vg_t1 is not None:
-        solid["vg_ratio"] = solid["vg_median_s"] / plain["vg_median_s"]
+    plain = out[next(iter(scenes))]
+    for name in list(scenes)[1:]:
+        out[name]["forward_ratio"] = out[name]["forward_median_s"] / plain["forward_median_s"]
+        if vg_t1 is not None:
+            out[name]["vg_ratio"] = out[name]["vg_median_s"] / plain["vg_median_s"]
     return out
 
 
@@ -100,27 +114,27 @@ def wavy_sheet(n_quads: int = 10):
     return ad.MeshObstacle(vertices, faces)
 
 
-def mesh_scenes(n: int):
+def mesh_scenes(n: int, all_triangles: bool = False) -> dict:
+    """The particles without and with the sheet; with ``all_triangles`` also with a sheet
+    whose contact measures every triangle (no grid: what the contact cost before it)."""
     import aerodiff as ad
+    from aerodiff import obstacles
 
     rng = np.random.default_rng(0)
     x0 = rng.uniform([-1.0, -1.0, 0.7], [1.0, 1.0, 1.5], (n, 3))
     flow = ad.Flow(wind=ad.Uniform([0.5, 0.0, 0.0]))
     body = {"dust": ad.Particles(x0)}
-    return (ad.Scene(flow, body),
-            ad.Scene(flow, body, obstacles={"sheet": wavy_sheet()}))
-
-
-def _fire(rng, n, targets, normals, speed, spread=1.3):
-    t = np.asarray(targets, float)[np.arange(n) % len(targets)]
-    nrm = np.asarray(normals, float)[np.arange(n) % len(normals)]
-    tilt = rng.normal(size=(n, 3))
-    tilt -= np.sum(tilt * nrm, -1, keepdims=True) * nrm
-    tilt /= np.linalg.norm(tilt, axis=-1, keepdims=True)
-    angle = rng.uniform(0.0, spread, n)
-    angle[: n // 4] = 0.0
-    d = -np.cos(angle)[:, None] * nrm + np.sin(angle)[:, None] * tilt
-    return t - 0.1 * d, speed * d
+    out = {"without": ad.Scene(flow, body),
+           "with_mesh": ad.Scene(flow, body, obstacles={"sheet": wavy_sheet()})}
+    if all_triangles:
+        least = obstacles.GRID_MIN_FACES
+        obstacles.GRID_MIN_FACES = 10**9  # a sheet built now gets no grid
+        try:
+            out["with_mesh_all_triangles"] = ad.Scene(flow, body,
+                                                      obstacles={"sheet": wavy_sheet()})
+        finally:
+            obstacles.GRID_MIN_FACES = least
+    return out
 
 
 def crossings(shots: int) -> dict:
@@ -150,13 +164,13 @@ def crossings(shots: int) -> dict:
         ring = lambda r, z=z, th=th: np.stack([r * np.cos(th), r * np.sin(th), z], -1)  # noqa: E731
         floor = np.stack([0.3 * np.cos(th), 0.3 * np.sin(th), 0.04 + 0 * th], -1)
         up = np.array([[0.0, 0.0, 1.0]])
-        sets = {"bin wall, inner face": (wall, _fire(rng, shots, ring(0.5), -radial, speed)),
-                "bin wall, outer face": (wall, _fire(rng, shots, ring(0.54), radial, speed)),
-                "bin floor, from above": (wall, _fire(rng, shots, floor, up, speed)),
-                "bin floor, from below": (wall, _fire(rng, shots, floor * [1, 1, 0], -up,
+        sets = {"bin wall, inner face": (wall, fire(rng, shots, ring(0.5), -radial, speed)),
+                "bin wall, outer face": (wall, fire(rng, shots, ring(0.54), radial, speed)),
+                "bin floor, from above": (wall, fire(rng, shots, floor, up, speed)),
+                "bin floor, from below": (wall, fire(rng, shots, floor * [1, 1, 0], -up,
                                                       speed)),
-                "mesh, outside": (pyramid, _fire(rng, shots, targets, normals, speed)),
-                "mesh, inside": (pyramid, _fire(rng, shots, targets, -normals, speed))}
+                "mesh, outside": (pyramid, fire(rng, shots, targets, normals, speed)),
+                "mesh, inside": (pyramid, fire(rng, shots, targets, -normals, speed))}
         for name, (obstacle, (x0, v0)) in sets.items():
             scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
                              {"p": ad.Particles(x0, v0, drag=0.0)}, obstacles={"it": obstacle})
@@ -190,6 +204,8 @@ def main():
     ap.add_argument("--skip", default="", help="comma list of: bin, mesh, crossings")
     ap.add_argument("--quick", action="store_true",
                     help="20 leaves, 1,000 particles, 100 shots, 0.25 s")
+    ap.add_argument("--all-triangles", action="store_true",
+                    help="also time the sheet measuring every triangle (no grid)")
     ap.add_argument("--out", help="also write the JSON here")
     a = ap.parse_args()
     if a.quick:
@@ -210,12 +226,16 @@ def main():
     if "mesh" not in skip:
         import aerodiff as ad
 
-        plain, with_mesh = mesh_scenes(a.particles)
-        substeps = ad.scenes.stable_substeps(with_mesh, DT)
-        C.log(f"{a.particles} particles, a 200-triangle sheet, {substeps} substeps")
-        res["mesh"] = timed_pair({"without": plain, "with_mesh": with_mesh}, a.t1, substeps,
-                                 a.repeats, None, None)
-        C.log(f"  forward {res['mesh']['with_mesh']['forward_ratio']:.2f}x")
+        scenes = mesh_scenes(a.particles, a.all_triangles)
+        sheet = scenes["with_mesh"].obstacles["sheet"]
+        substeps = ad.scenes.stable_substeps(scenes["with_mesh"], DT)
+        C.log(f"{a.particles} particles, a {len(sheet.faces)}-triangle sheet ({sheet.grid}), "
+              f"{substeps} substeps")
+        res["mesh"] = timed_pair(scenes, a.t1, substeps, a.repeats, a.vg_t1, [1.0, 0.0, 0.5])
+        res["mesh"]["grid"] = repr(sheet.grid)
+        for name in list(scenes)[1:]:
+            C.log(f"  {name}: forward {res['mesh'][name]['forward_ratio']:.2f}x, "
+                  f"value+gradient {res['mesh'][name]['vg_ratio']:.2f}x")
     if "crossings" not in skip:
         C.log(f"crossings, {a.shots} shots per shape and speed")
         res["crossings"] = crossings(a.shots)

@@ -26,6 +26,7 @@ from aerodiff.obstacles import (
     SphereObstacle,
 )
 from aerodiff.scenes import stable_substeps
+from tests.shots import fire
 
 G = 9.81
 CONTACT = Contact()
@@ -120,6 +121,52 @@ def test_closed_mesh_is_signed_by_its_winding_number_either_orientation():
     for faces in (TETRA_F, [f[::-1] for f in TETRA_F]):
         tetra = MeshObstacle(TETRA_V, faces, closed=True)
         np.testing.assert_allclose(_sd(tetra, pts), want, rtol=1e-5, atol=1e-6)
+
+
+def _wavy_sheet(n=4):
+    """An open 1.2 m square sheet of 2 n^2 triangles at z = 0.5 m with 5 cm waves."""
+    u = np.linspace(-0.6, 0.6, n + 1)
+    xx, yy = np.meshgrid(u, u, indexing="ij")
+    v = np.stack([xx, yy, 0.5 + 0.05 * np.sin(4.0 * xx) * np.cos(3.0 * yy)], -1)
+    quads = [(i * (n + 1) + j, (i + 1) * (n + 1) + j) for i in range(n) for j in range(n)]
+    return v.reshape(-1, 3), [f for a, b in quads for f in ([a, b, b + 1], [a, b + 1, a + 1])]
+
+
+@eqx.filter_jit
+def _contact_both_ways(mesh, x, v, dv):
+    """The mesh's contact accelerations (3, P) through its grid and by every triangle, and
+    their derivatives along the vertices' direction ``dv`` (V, 3) (forward mode: it
+    compiles faster than the reverse pass)."""
+    def contact(vertices, through_grid):
+        m = eqx.tree_at(lambda m: m.vertices, mesh, vertices)
+        a = m.accelerations(x, v, 1e-4) if through_grid else \
+            ad.obstacles.AbstractObstacle.accelerations(m, x, v, 1e-4)
+        return jnp.stack(a)
+
+    return (*jax.jvp(lambda w: contact(w, True), (mesh.vertices,), (dv,)),
+            *jax.jvp(lambda w: contact(w, False), (mesh.vertices,), (dv,)))
+
+
+def test_a_large_open_meshs_contact_through_its_grid_is_the_contact_by_every_triangle(x64):
+    """Each point measures only the triangles its cell lists: the same accelerations and
+    vertex gradients as measuring all (points in the sheet, near it, far and off the grid),
+    and when the vertices have moved past the grid's slack, every triangle is measured."""
+    vertices, faces = _wavy_sheet()
+    mesh = MeshObstacle(jnp.asarray(vertices, jnp.float64), faces)
+    assert mesh.grid is not None and mesh.grid.candidates < len(faces) // 4
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform([-0.7, -0.7, 0.45], [0.7, 0.7, 0.55], (300, 3)),
+                        rng.uniform(-2.0, 2.0, (50, 3))])
+    xs, vs = (tuple(jnp.asarray(a[:, i], jnp.float64) for i in range(3))
+              for a in (x, rng.normal(size=x.shape)))
+    for shift in (0.0, 0.05):  # within the slack, then past it
+        moved = eqx.tree_at(lambda m: m.vertices, mesh, mesh.vertices + shift)
+        dv = jnp.asarray(rng.normal(size=vertices.shape))
+        a, g, b, h = (np.asarray(r) for r in _contact_both_ways(moved, xs, vs, dv))
+        assert np.all(np.isfinite(a)) and np.all(np.isfinite(g))
+        assert np.max(np.abs(b)) > 100.0  # some points are in contact
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.max(np.abs(b)))
+        np.testing.assert_allclose(g, h, rtol=1e-9, atol=1e-9 * np.max(np.abs(h)))
 
 
 # ---------------------------------------------------------------- gradients
@@ -292,22 +339,6 @@ def test_a_lifting_box_carries_and_a_moving_belt_drags_what_rests_on_them():
 # ---------------------------------------------------------------- nothing passes through
 
 
-def _fire(rng, n, targets, normals, speeds, spread):
-    """n particles aimed at points ``targets`` (cycled) along -normal (head-on) or tilted by
-    up to ``spread`` rad (grazing), starting 0.1 m before them along the path, at the given
-    speeds (cycled)."""
-    t = np.asarray(targets, float)[np.arange(n) % len(targets)]
-    nrm = np.asarray(normals, float)[np.arange(n) % len(normals)]
-    tilt = rng.normal(size=(n, 3))
-    tilt -= np.sum(tilt * nrm, -1, keepdims=True) * nrm
-    tilt /= np.linalg.norm(tilt, axis=-1, keepdims=True)
-    angle = rng.uniform(0.0, spread, n)
-    angle[: n // 4] = 0.0  # a quarter head-on
-    d = -np.cos(angle)[:, None] * nrm + np.sin(angle)[:, None] * tilt
-    speed = np.asarray(speeds, float)[np.arange(n) % len(speeds)]
-    return t - 0.1 * d, speed[:, None] * d
-
-
 SPEEDS = (1.0, 3.0, 10.0)
 MESH_AT = np.array([10.0, 0.0, 0.0])  # the pyramid, well away from the bin
 
@@ -321,10 +352,10 @@ def _bin_shots(rng):
     floor_top = np.stack([0.3 * np.cos(th), 0.3 * np.sin(th), 0.04 + 0 * th], -1)
     floor_under = floor_top * [1, 1, 0]
     up = np.array([[0.0, 0.0, 1.0]])
-    return [_fire(rng, 128, inner, -radial, SPEEDS, 1.3),  # from inside at the wall
-            _fire(rng, 128, outer, radial, SPEEDS, 1.3),  # from outside
-            _fire(rng, 64, floor_top, up, SPEEDS, 1.3),  # down onto the floor
-            _fire(rng, 64, floor_under, -up, SPEEDS, 1.3)]  # up at its underside
+    return [fire(rng, 128, inner, -radial, SPEEDS, 1.3),  # from inside at the wall
+            fire(rng, 128, outer, radial, SPEEDS, 1.3),  # from outside
+            fire(rng, 64, floor_top, up, SPEEDS, 1.3),  # down onto the floor
+            fire(rng, 64, floor_under, -up, SPEEDS, 1.3)]  # up at its underside
 
 
 def _mesh_shots(rng, mesh):
@@ -336,8 +367,8 @@ def _mesh_shots(rng, mesh):
     normals = _normal(mesh, targets + [0.0, 0.0, 1e-3]).astype(float)
     normals[5:9] = ridges + [0.0, 0.0, 0.3]  # ridges from outside, away from the axis
     normals[5:9] /= np.linalg.norm(normals[5:9], axis=-1, keepdims=True)
-    return [_fire(rng, 192, targets, normals, SPEEDS, 1.3),  # from above / outside
-            _fire(rng, 192, targets, -normals, SPEEDS, 1.3)]  # from below / inside
+    return [fire(rng, 192, targets, normals, SPEEDS, 1.3),  # from above / outside
+            fire(rng, 192, targets, -normals, SPEEDS, 1.3)]  # from below / inside
 
 
 @pytest.fixture(scope="module")
