@@ -25,6 +25,16 @@ centroids (collocation points): A sigma = -n . v_free(c), A_ij = n_i . v_j(c_i) 
 sigma_j, A_ii = 1/2. The matrix depends on the mesh only: it is assembled and LU-factorised
 (lineax) once, when the field is built. A flow without Tracks is solved then too; a flow
 with Tracks is re-solved (one back-substitution, O(F^2)) at every time it is evaluated.
+
+Accuracy (``benchmarks/bench_panels.py``, float32): |v . n| is below 2e-6 of the free
+stream at the collocation points. Between them constant strengths on flat faces leave a
+first-order error, largest beside the edges, where a neighbour's log reaches across the
+bend: on a 320-face sphere a median of 3% and a maximum of 36% at random points 1e-3
+panel sizes off the faces, 1% and 5% near the centroids (barycentric coordinates >= 0.2),
+11% and 24% at the edges' midpoints; it halves with four times the faces. A box's edges
+are singular in the exact flow too: errors beside them reach 100-270%.
+Against the smooth body the flat faces add another first-order error (a flat panel misses
+its own curvature): 0.4% of U at twice the radius of a 320-face sphere.
 """
 
 from __future__ import annotations
@@ -261,8 +271,10 @@ class PanelDeflected(AbstractField):
     m; it is a potential flow outside the mesh where ``flow`` is one, and ``flow`` itself
     far away. The constructor assembles and LU-factorises the influence matrix (F x F),
     and, for a flow without Tracks, solves for the strengths once: evaluating then costs
-    one log per edge and one arctan per face per point. For a flow with Tracks the
-    strengths are re-solved by back-substitution at each evaluation time t.
+    three logs and one arctan per face and point. For a flow with Tracks the strengths
+    are re-solved by back-substitution at each evaluation time t (:meth:`at` solves once
+    for several evaluations at one time). The mesh does not move (vertices are arrays,
+    not Tracks).
 
     Everything stored is computed from ``flow`` and ``vertices`` when the field is built,
     differentiably: to differentiate with respect to either, build the field inside the
@@ -276,7 +288,7 @@ class PanelDeflected(AbstractField):
             faces) wound counter-clockwise seen from outside.
 
     Raises:
-        TypeError, ValueError: a bad mesh (see :func:`mesh_topology`), a degenerate
+        TypeError, ValueError: a bad mesh (see :func:`check_mesh`), a degenerate
             triangle or inward winding (concrete vertices), or ``flow`` not a field.
     """
 
@@ -302,9 +314,6 @@ class PanelDeflected(AbstractField):
         self.strengths = None
         if not _has_tracks(flow):
             self.strengths = self.solve(0.0)
-
-    def _geometry(self) -> _Geometry:
-        return _geometry(self.vertices, np.asarray(self.faces, np.int64))
 
     def rebuilt(self) -> PanelDeflected:
         """A new field from this one's flow and vertices (after changing them)."""
