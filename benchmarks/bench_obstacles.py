@@ -16,9 +16,11 @@
   triangle (the contact without its grid).
 - ``crossings``: ``--shots`` particles per shape and speed (1, 3, 10 m/s; a quarter
   head-on, the rest up to 75 degrees off the normal) fired at both faces of the bin's wall,
-  its floor from both sides, and an open pyramid's faces, edges, apex and rim, every step
-  saved, at the substeps the check chooses; a crossing is a particle that changes side of
-  a wall's mid-surface between two saved steps within the wall's extent.
+  its floor from both sides, an open pyramid's faces, edges, apex and rim, and the wavy
+  sheet's vertices, edges and faces from both sides (its contact through its grid), in no
+  gravity (straight shots), every step saved, at the substeps the check chooses; a
+  crossing is a particle that changes side of a wall's mid-surface between two saved steps
+  within the wall's extent; ``touched``: the shots that were inside the solid at some step.
 """
 
 from __future__ import annotations
@@ -98,13 +100,31 @@ def timed_pair(scenes: dict, t1: float, substeps: int, repeats: int, vg_t1: floa
     return out
 
 
+def _waves(x, y):
+    return 0.5 + 0.1 * np.sin(2.0 * x) * np.cos(3.0 * y)
+
+
+def sheet_height(x, y, n_quads: int = 10):
+    """The wavy sheet's mid-surface height (m) over points (x, y) in [-1, 1]^2: linear on
+    each of its triangles (a quad's diagonal runs from (i, j) to (i + 1, j + 1))."""
+    s = (np.asarray(x) + 1.0) * 0.5 * n_quads
+    t = (np.asarray(y) + 1.0) * 0.5 * n_quads
+    i, j = (np.clip(np.floor(a), 0, n_quads - 1) for a in (s, t))
+    u, v = s - i, t - j
+    corner = lambda di, dj: _waves(-1.0 + 2.0 * (i + di) / n_quads,  # noqa: E731
+                                   -1.0 + 2.0 * (j + dj) / n_quads)
+    z00, z10, z11, z01 = corner(0, 0), corner(1, 0), corner(1, 1), corner(0, 1)
+    return np.where(u >= v, z00 + u * (z10 - z00) + v * (z11 - z10),
+                    z00 + u * (z11 - z01) + v * (z01 - z00))
+
+
 def wavy_sheet(n_quads: int = 10):
     """A 2 m x 2 m sheet at z = 0.5 m with 0.1 m waves: 2 n^2 triangles."""
     import aerodiff as ad
 
     u = np.linspace(-1.0, 1.0, n_quads + 1)
     xx, yy = np.meshgrid(u, u, indexing="ij")
-    zz = 0.5 + 0.1 * np.sin(2.0 * xx) * np.cos(3.0 * yy)
+    zz = _waves(xx, yy)
     vertices = np.stack([xx, yy, zz], -1).reshape(-1, 3)
     faces = []
     for i in range(n_quads):
@@ -138,7 +158,9 @@ def mesh_scenes(n: int, all_triangles: bool = False) -> dict:
 
 
 def crossings(shots: int) -> dict:
-    """Crossings per shape and speed (see the module docstring)."""
+    """Crossings per shape and speed (see the module docstring), and how many shots met
+    the solid."""
+    import equinox as eqx
     import jax.numpy as jnp
 
     import aerodiff as ad
@@ -155,6 +177,15 @@ def crossings(shots: int) -> dict:
     normals = np.asarray(pyramid.outward_normal(jnp.asarray(targets + [0, 0, 1e-3])), float)
     normals[5:9] = (ridges + [0, 0, 0.3]) / np.linalg.norm(ridges + [0, 0, 0.3], axis=-1,
                                                             keepdims=True)
+    distance = eqx.filter_jit(lambda obstacle, x: obstacle.signed_distance(x))
+    sheet = wavy_sheet()  # 200 triangles: its contact goes through its grid
+    sv = np.asarray(sheet.vertices, float)
+    sf = np.asarray(sheet.faces)
+    inner = np.all(np.abs(sv[:, :2]) < 0.99, axis=1)  # not the rim: bodies would miss it
+    sheet_targets = np.concatenate([sv[inner], 0.5 * (sv[sf[:, 0]] + sv[sf[:, 2]]),
+                                    sv[sf].mean(1)])
+    sheet_normals = np.asarray(sheet.outward_normal(jnp.asarray(sheet_targets + [0, 0, 0.03])),
+                               float)
     out = {}
     for speed in SPEEDS:
         rng = np.random.default_rng(int(speed))
@@ -170,10 +201,17 @@ def crossings(shots: int) -> dict:
                 "bin floor, from below": (wall, fire(rng, shots, floor * [1, 1, 0], -up,
                                                       speed)),
                 "mesh, outside": (pyramid, fire(rng, shots, targets, normals, speed)),
-                "mesh, inside": (pyramid, fire(rng, shots, targets, -normals, speed))}
+                "mesh, inside": (pyramid, fire(rng, shots, targets, -normals, speed)),
+                "sheet (grid), from above": (sheet, fire(rng, shots, sheet_targets,
+                                                         sheet_normals, speed)),
+                "sheet (grid), from below": (sheet, fire(rng, shots, sheet_targets,
+                                                         -sheet_normals, speed))}
         for name, (obstacle, (x0, v0)) in sets.items():
+            # no gravity: a slow shot upwards from 0.1 m below would fall back short of
+            # the wall (at 1 m/s it rises 5 cm), and nothing would be tested
             scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
-                             {"p": ad.Particles(x0, v0, drag=0.0)}, obstacles={"it": obstacle})
+                             {"p": ad.Particles(x0, v0, drag=0.0)}, obstacles={"it": obstacle},
+                             gravity=(0.0, 0.0, 0.0))
             substeps = ad.scenes.stable_substeps(scene, 0.002)
             x = np.asarray(ad.simulate(scene, 0.15, 0.002, substeps=substeps)["p"].positions,
                            float)
@@ -183,13 +221,22 @@ def crossings(shots: int) -> dict:
                 below, under = h < 0.02, rho < 0.5
                 crossed = (np.any((side[1:] != side[:-1]) & within[1:] & within[:-1], 0)
                            | np.any((below[1:] != below[:-1]) & under[1:] & under[:-1], 0))
+            elif obstacle is sheet:
+                over = np.all(np.abs(x[..., :2]) < 1.0, axis=-1)
+                above = x[..., 2] > sheet_height(x[..., 0], x[..., 1])
+                crossed = np.any((above[1:] != above[:-1]) & over[1:] & over[:-1], 0)
             else:
                 cheb = np.maximum(np.abs(x[..., 0]), np.abs(x[..., 1]))
                 above, over = x[..., 2] > 0.3 * (1.0 - 2.0 * cheb), cheb < 0.5
                 crossed = np.any((above[1:] != above[:-1]) & over[1:] & over[:-1], 0)
+            # and that they met it: inside the solid at some saved step
+            d = np.asarray(distance(obstacle, jnp.asarray(x.reshape(-1, 3), jnp.float32)))
+            touched = np.any(d.reshape(x.shape[:2]) < 0.0, 0)
             out.setdefault(name, {})[f"{speed:g} m/s"] = {
-                "shots": shots, "crossings": int(np.sum(crossed)), "substeps": substeps}
-            C.log(f"  {name} at {speed:g} m/s: {int(np.sum(crossed))} of {shots} crossed")
+                "shots": shots, "crossings": int(np.sum(crossed)),
+                "touched": int(np.sum(touched)), "substeps": substeps}
+            C.log(f"  {name} at {speed:g} m/s: {int(np.sum(crossed))} of {shots} crossed, "
+                  f"{int(np.sum(touched))} touched it")
     return out
 
 
