@@ -331,7 +331,8 @@ class PanelDeflected(AbstractField):
     def solve(self, t: float | Array = 0.0) -> Float[Array, " F"]:
         """Source densities sigma (F,) m/s that cancel the flow's normal velocity at the
         centroids at time t s (one LU back-substitution)."""
-        return _solve(self, t)
+        # an array, not a Python float: the jitted solve would compile once per value
+        return _solve(self, jnp.asarray(t, self.vertices.dtype))
 
     def at(self, t: float | Array) -> PanelDeflected:
         """This field with the strengths solved at time t s stored: for evaluating several
