@@ -274,8 +274,10 @@ def test_gradients_match_central_differences(x64):
         v = field(probes)
         return jnp.sum(v * v) + jnp.sum(v[:, 2])
 
-    # one compile: the differences reuse the value (arguments of the same types)
-    value_and_grad = jax.jit(jax.value_and_grad(scalar, argnums=(0, 1, 2)))
+    # one compile, unoptimised (it runs 15 times: compiling dominates), and the differences
+    # reuse its value (arguments of the same types)
+    value_and_grad = jax.jit(jax.value_and_grad(scalar, argnums=(0, 1, 2)),
+                             compiler_options={"xla_backend_optimization_level": 0})
     args = (vertices[7] * 1.05, jnp.array(U), jnp.array(3.0))
     grads = value_and_grad(*args)[1]
     for i, g in enumerate(grads):
