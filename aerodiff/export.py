@@ -18,6 +18,13 @@ Animators finish in Blender, Houdini or Maya. :func:`export` writes, per body gr
   mesh gives the leaf), a particle node with a small octahedron; one animation GROUP with
   LINEAR translation (and, for leaves, rotation) channels sampled at the frame times. glTF
   interpolates rigid motion only: a leaf's small spring deformation is in the NPZ and CSV.
+- with ``obstacles=scene``, the scene's solid obstacles: ``obstacles.npz`` (per obstacle
+  ``NAME.mesh`` (V, 3), its surface relative to its position, ``NAME.triangles`` (T, 3) and
+  ``NAME.positions`` (K, 3) at the frame times: a keyframed ``centre`` or ``point`` (a
+  Track) moves, the others stand), ``obstacles.csv`` (``frame, time, obstacle, px, py,
+  pz``), ``obstacles_mesh.csv`` and ``obstacles_triangles.csv``, and ``obstacles.glb`` (a
+  grey node per obstacle, translated by a LINEAR channel where it moves); the manifest
+  lists each one's kind and parameters (see :func:`surface_mesh` for the surfaces).
 - ``export.json``: frame rate, frame count, units, axes and the files written.
 
 Units are metres and seconds throughout. Axes: aerodiff is z-up, glTF is y-up. With
@@ -38,6 +45,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -46,10 +54,12 @@ from jaxtyping import Float
 from ._checks import positive_number
 from ._version import __version__
 from .body.leaves import leaf_triangles
+from .obstacles import AbstractObstacle
 from .sim import Trajectory
-from .tracks import interpolate
+from .tracks import Track, interpolate
 
 FORMATS = ("npz", "csv", "gltf")
+OBSTACLES_STEM = "obstacles"  # the obstacles' files: obstacles.npz, .csv, .glb
 Up = Literal["y", "z"]
 # A frame time within this fraction of a frame of the trajectory's end still counts as inside:
 # float32 frame times (e.g. 0.39999998 for 0.4 s) must not lose the last frame.
@@ -135,7 +145,7 @@ def resample(traj: Trajectory, fps: float = 24,
 def export(traj: Trajectory, directory: str | Path, fps: float = 24,
            groups: Sequence[str] | None = None,
            formats: Sequence[str] = FORMATS, *, up: Up = "y",
-           triangles=None, particle_size: float = 0.01) -> list[Path]:
+           triangles=None, particle_size: float = 0.01, obstacles=None) -> list[Path]:
     """Write a trajectory for animation tools (see the module docstring for the files).
 
     Arguments:
@@ -151,6 +161,9 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
             six-triangle leaf of :func:`~aerodiff.leaf_template` for leaves of 7 vertices
             (see :func:`aerodiff.body.leaf_triangles`).
         particle_size: m, the size of the octahedron that stands for a particle in glTF.
+        obstacles: the :class:`~aerodiff.Scene` that was simulated (its obstacles) or a
+            dict name -> obstacle: written too, as ``obstacles.*`` (see the module
+            docstring); default none.
 
     Returns:
         The paths written.
@@ -167,6 +180,7 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
         raise ValueError(f"up must be 'y' (glTF, Houdini, Maya) or 'z' (aerodiff), got {up!r}")
     positive_number("particle_size", particle_size, "of m")
     gltf = _import_pygltflib() if "gltf" in formats else None  # fail before writing anything
+    solids = _check_obstacles(obstacles, _check_groups(traj, groups))
     times, frames = resample(traj, fps, groups)
     fps = float(fps)
     directory = Path(directory)
@@ -190,6 +204,13 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
         manifest["groups"][name] = {"kind": "particles" if data.leaves is None else "leaves",
                                     "bodies": int(data.positions.shape[1]),
                                     "files": [p.name for p in files]}
+    if solids:
+        data = {name: _obstacle_data(o, times, up) for name, o in solids.items()}
+        files = _write_obstacles(directory, data, times, fps, up, formats, gltf)
+        written.extend(files)
+        manifest["obstacles"] = {"files": [p.name for p in files],
+                                 **{name: {**o.record, "moving": o.moving}
+                                    for name, o in data.items()}}
     manifest_path = directory / "export.json"
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
     written.append(manifest_path)
@@ -461,13 +482,7 @@ def _glb_meshes(g, doc, blob: _Blob, name: str, data: _GroupData,
     octahedron for particles."""
 
     def add_mesh(verts, tris, mesh_name):
-        position = blob.add(verts.astype(np.float32), "VEC3", g.ARRAY_BUFFER)
-        indices = blob.add(tris.astype(np.uint32).reshape(-1), "SCALAR",
-                           g.ELEMENT_ARRAY_BUFFER)
-        doc.meshes.append(g.Mesh(name=mesh_name, primitives=[g.Primitive(
-            attributes=g.Attributes(POSITION=position), indices=indices, material=0,
-            mode=g.TRIANGLES)]))
-        return len(doc.meshes) - 1
+        return _glb_mesh(g, doc, blob, verts, tris, mesh_name)
 
     n_bodies = data.positions.shape[1]
     if data.leaves is None:
@@ -475,6 +490,17 @@ def _glb_meshes(g, doc, blob: _Blob, name: str, data: _GroupData,
     leaves = data.leaves
     return [add_mesh(leaves.mesh[b], leaves.triangles, f"{name}_{b:04d}")
             for b in range(n_bodies)]
+
+
+def _glb_mesh(g, doc, blob: _Blob, verts: np.ndarray, tris: np.ndarray, name: str) -> int:
+    """A mesh of vertices (V, 3) and triangles (T, 3) with the document's first material;
+    returns its index."""
+    position = blob.add(verts.astype(np.float32), "VEC3", g.ARRAY_BUFFER)
+    indices = blob.add(tris.astype(np.uint32).reshape(-1), "SCALAR", g.ELEMENT_ARRAY_BUFFER)
+    doc.meshes.append(g.Mesh(name=name, primitives=[g.Primitive(
+        attributes=g.Attributes(POSITION=position), indices=indices, material=0,
+        mode=g.TRIANGLES)]))
+    return len(doc.meshes) - 1
 
 
 def _glb_body(g, doc, blob: _Blob, animation, time_input: int, label: str, mesh: int,
@@ -498,3 +524,267 @@ def _glb_body(g, doc, blob: _Blob, animation, time_input: int, label: str, mesh:
             sampler=len(animation.samplers) - 1,
             target=g.AnimationChannelTarget(node=node_index, path=path_name)))
     return node_index
+
+
+# --- obstacles -------------------------------------------------------------------------------
+
+# A plane is unbounded: a square of this side (m) stands for it, centred on its point.
+PLANE_SIZE = 10.0
+# segments round a sphere's, a cylinder's or a round bin's circle
+_SEGMENTS = 32
+_POSE_FIELDS = ("centre", "point")  # the field that positions each kind (a mesh: none)
+
+
+def surface_mesh(obstacle: AbstractObstacle) -> tuple[Float[np.ndarray, "V 3"],
+                                                      Float[np.ndarray, "T 3"]]:
+    """An obstacle's surface as triangles: vertices (V, 3) m relative to its position (its
+    ``centre`` or ``point``; a mesh's own vertices, which place it) and indices (T, 3).
+
+    Spheres, cylinders and round bins have ``_SEGMENTS`` sides; a box's edges are sharp
+    (its ``rounding`` is in the manifest); a plane is a square of ``PLANE_SIZE`` m; a bin
+    is its wall (inner and outer faces, the rim) and floor, open at the mouth; an open mesh
+    is its mid-surface (its ``thickness`` is in the manifest)."""
+    from .obstacles import (
+        Bin,
+        BoxObstacle,
+        CylinderObstacle,
+        MeshObstacle,
+        PlaneObstacle,
+        SphereObstacle,
+    )
+
+    if isinstance(obstacle, MeshObstacle):
+        return np.asarray(obstacle.vertices, float), np.asarray(obstacle.faces, np.int64)
+    if isinstance(obstacle, SphereObstacle):
+        return _sphere(float(obstacle.radius))
+    if isinstance(obstacle, BoxObstacle):
+        return _box(0.5 * np.asarray(obstacle.size, float))
+    if isinstance(obstacle, CylinderObstacle):
+        return _cylinder(np.asarray(obstacle.axis, float), float(obstacle.radius))
+    if isinstance(obstacle, Bin):
+        square = obstacle.shape == "square"
+        return _bin(float(obstacle.radius), float(obstacle.thickness), float(obstacle.height),
+                    float(obstacle.floor), 4 if square else _SEGMENTS,
+                    np.sqrt(2.0) if square else 1.0)
+    if isinstance(obstacle, PlaneObstacle):
+        return _plane(np.asarray(obstacle.normal, float))
+    raise TypeError(f"export: no surface for a {type(obstacle).__name__}")
+
+
+def _ring(radius: float, z: float, n: int, scale: float = 1.0) -> np.ndarray:
+    """n points (n, 3) round the z axis at height z; ``scale`` sqrt 2 with n = 4: a square of
+    half width ``radius`` (its corners on the diagonals)."""
+    a = 2.0 * np.pi * np.arange(n) / n + (np.pi / 4 if n == 4 else 0.0)
+    r = radius * scale
+    return np.stack([r * np.cos(a), r * np.sin(a), np.full(n, z)], -1)
+
+
+def _band(i0: int, i1: int, n: int) -> list[tuple[int, int, int]]:
+    """The quads (as triangle pairs) between two rings of n vertices starting at i0, i1."""
+    out = []
+    for k in range(n):
+        a, b, c, d = i0 + k, i0 + (k + 1) % n, i1 + (k + 1) % n, i1 + k
+        out += [(a, b, c), (a, c, d)]
+    return out
+
+
+def _fan(centre: int, i0: int, n: int, flip: bool) -> list[tuple[int, int, int]]:
+    return [(centre, i0 + (k + 1) % n, i0 + k) if flip else (centre, i0 + k, i0 + (k + 1) % n)
+            for k in range(n)]
+
+
+def _sphere(r: float):
+    n, rows = _SEGMENTS, _SEGMENTS // 2
+    polar = np.pi * np.arange(1, rows) / rows
+    rings = [_ring(r * np.sin(p), r * np.cos(p), n) for p in polar]
+    v = np.concatenate([[[0.0, 0.0, r]], *rings, [[0.0, 0.0, -r]]])
+    last = len(v) - 1
+    tris = _fan(0, 1, n, flip=False)
+    for i in range(rows - 2):
+        tris += _band(1 + (i + 1) * n, 1 + i * n, n)
+    tris += _fan(last, 1 + (rows - 2) * n, n, flip=True)
+    return v, np.asarray(tris, np.int64)
+
+
+def _box(half: np.ndarray):
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)],
+                       float) * half
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4),
+             (1, 5, 7, 3)]
+    tris = [t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))]
+    return corners, np.asarray(tris, np.int64)
+
+
+def _cylinder(axis: np.ndarray, r: float):
+    n = _SEGMENTS
+    length = float(np.linalg.norm(axis))
+    a = axis / length
+    ref = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = ref - np.dot(ref, a) * a
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    basis = np.stack([e1, e2, a])  # local (x, y, z) -> the cylinder's frame
+    local = np.concatenate([_ring(r, 0.0, n), _ring(r, length, n), [[0, 0, 0], [0, 0, length]]])
+    tris = _band(0, n, n) + _fan(2 * n, 0, n, flip=True) + _fan(2 * n + 1, n, n, flip=False)
+    return local @ basis, np.asarray(tris, np.int64)
+
+
+def _bin(radius: float, thickness: float, height: float, floor: float, n: int, scale: float):
+    outer = radius + thickness
+    v = np.concatenate([_ring(radius, floor, n, scale), _ring(radius, height, n, scale),
+                        _ring(outer, height, n, scale), _ring(outer, 0.0, n, scale),
+                        [[0.0, 0.0, floor], [0.0, 0.0, 0.0]]])
+    tris = (_band(0, n, n)  # the inner face, floor to rim
+            + _band(n, 2 * n, n)  # the rim
+            + _band(2 * n, 3 * n, n)  # the outer face, rim to the ground
+            + _fan(4 * n, 0, n, flip=True)  # the floor's top
+            + _fan(4 * n + 1, 3 * n, n, flip=False))  # the underside
+    return v, np.asarray(tris, np.int64)
+
+
+def _plane(normal: np.ndarray):
+    nrm = normal / np.linalg.norm(normal)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(nrm[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = ref - np.dot(ref, nrm) * nrm
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(nrm, e1)
+    h = 0.5 * PLANE_SIZE
+    v = np.stack([h * (s1 * e1 + s2 * e2) for s1, s2 in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    return v, np.array([(0, 1, 2), (0, 2, 3)], np.int64)
+
+
+@dataclasses.dataclass(frozen=True)
+class _ObstacleData:
+    mesh: np.ndarray  # (V, 3) relative to its position, output frame
+    triangles: np.ndarray  # (T, 3)
+    positions: np.ndarray  # (K, 3) at the frame times, output frame
+    moving: bool
+    record: dict  # kind and parameters, for the manifest
+
+
+def _check_obstacles(obstacles, groups) -> dict[str, AbstractObstacle]:
+    from .scene import Scene
+
+    if obstacles is None:
+        return {}
+    if isinstance(obstacles, Scene):
+        obstacles = obstacles.obstacles
+    if not isinstance(obstacles, dict) or not all(
+            isinstance(o, AbstractObstacle) for o in obstacles.values()):
+        raise TypeError(f"obstacles must be a Scene or a dict name -> obstacle, got "
+                        f"{type(obstacles).__name__}")
+    if obstacles and OBSTACLES_STEM in groups:
+        raise ValueError(f"obstacles: a body group is named {OBSTACLES_STEM!r}, the name of "
+                         "the obstacles' files; export it under another name or leave "
+                         "obstacles out")
+    return dict(obstacles)
+
+
+def _obstacle_data(obstacle: AbstractObstacle, times: np.ndarray, up: str) -> _ObstacleData:
+    from .obstacles import OBSTACLE_KINDS
+
+    mesh, tris = surface_mesh(obstacle)
+    field = next((f for f in _POSE_FIELDS if hasattr(obstacle, f)), None)
+    value = None if field is None else getattr(obstacle, field)
+    if isinstance(value, Track):
+        # compiled: evaluated op by op, the interpolation took seconds
+        positions = np.asarray(_track_at(value, jnp.asarray(times, value.values.dtype)), float)
+    else:
+        at = np.zeros(3) if value is None else np.asarray(value, float)
+        positions = np.broadcast_to(at, (times.size, 3))
+    kind = next((k for k, cls in OBSTACLE_KINDS.items() if type(obstacle) is cls),
+                type(obstacle).__name__)
+    record: dict = {"kind": kind}
+    for f in dataclasses.fields(obstacle):
+        v = getattr(obstacle, f.name)
+        if f.name in ("contact", "grid", "faces", "vertices"):
+            continue  # the contact is not geometry; a mesh's are in its files
+        if isinstance(v, Track):
+            record[f.name] = {"times": np.asarray(v.times, float).tolist(),
+                              "values": np.asarray(v.values, float).tolist(),
+                              "interpolation": v.interpolation}
+        elif isinstance(v, bool | str):
+            record[f.name] = v
+        else:
+            record[f.name] = np.asarray(v, float).tolist()
+    return _ObstacleData(_to_up(mesh, up), tris, _to_up(positions, up),
+                         isinstance(value, Track), record)
+
+
+@eqx.filter_jit
+def _track_at(track: Track, times):
+    """A Track's values at ``times`` (K,): (K, *S)."""
+    return jax.vmap(track)(times)
+
+
+def _write_obstacles(directory: Path, obstacles: dict[str, _ObstacleData], times, fps: float,
+                     up: str, formats, gltf) -> list[Path]:
+    """``obstacles.npz`` (``NAME.mesh`` (V, 3), ``NAME.triangles`` (T, 3), ``NAME.positions``
+    (K, 3) for each), ``obstacles.csv`` (frame, time, obstacle, px, py, pz),
+    ``obstacles_mesh.csv`` (obstacle, vertex, x, y, z), ``obstacles_triangles.csv``
+    (obstacle, triangle, a, b, c) and ``obstacles.glb`` (a node per obstacle, animated
+    where it moves)."""
+    written = []
+    stem = OBSTACLES_STEM
+    if "npz" in formats:
+        arrays = {"times": times, "fps": np.float64(fps), "up": np.str_(up),
+                  "units": np.str_("m, s"), "names": np.asarray(list(obstacles))}
+        for name, o in obstacles.items():
+            arrays.update({f"{name}.mesh": o.mesh, f"{name}.triangles": o.triangles,
+                           f"{name}.positions": o.positions})
+        np.savez_compressed(directory / f"{stem}.npz", **arrays)
+        written.append(directory / f"{stem}.npz")
+    if "csv" in formats:
+        rows = {f"{stem}.csv": (["frame", "time", "obstacle", "px", "py", "pz"],
+                                [[k, _fmt(times[k]), name, *map(_fmt, o.positions[k])]
+                                 for k in range(times.size) for name, o in obstacles.items()]),
+                f"{stem}_mesh.csv": (["obstacle", "vertex", "x", "y", "z"],
+                                     [[name, i, *map(_fmt, p)] for name, o in obstacles.items()
+                                      for i, p in enumerate(o.mesh)]),
+                f"{stem}_triangles.csv": (["obstacle", "triangle", "a", "b", "c"],
+                                          [[name, i, *map(int, t)]
+                                           for name, o in obstacles.items()
+                                           for i, t in enumerate(o.triangles)])}
+        for file, (header, body) in rows.items():
+            with (directory / file).open("w", newline="") as f:
+                writer = csv.writer(f)
+                writer.writerow(header)
+                writer.writerows(body)
+            written.append(directory / file)
+    if gltf is not None:
+        written.append(_write_obstacles_glb(gltf, directory / f"{stem}.glb", obstacles, times,
+                                            fps, up))
+    return written
+
+
+def _write_obstacles_glb(g, path: Path, obstacles: dict[str, _ObstacleData], times, fps: float,
+                         up: str) -> Path:
+    doc = g.GLTF2(asset=g.Asset(version="2.0", generator=f"aerodiff {__version__}"))
+    doc.asset.extras = {"units": "m, s", "up": up, "axes": _AXES[up], "fps": fps}
+    blob = _Blob(g, doc)
+    doc.materials.append(g.Material(
+        name=f"{OBSTACLES_STEM}_material", doubleSided=True,  # a sheet is seen from both sides
+        pbrMetallicRoughness=g.PbrMetallicRoughness(baseColorFactor=[0.5, 0.5, 0.5, 1.0],
+                                                    metallicFactor=0.0, roughnessFactor=0.8)))
+    time_input = blob.add(times.astype(np.float32), "SCALAR", name=f"{OBSTACLES_STEM}_times")
+    animation = g.Animation(name=OBSTACLES_STEM)
+    children = []
+    for name, o in obstacles.items():
+        mesh = _glb_mesh(g, doc, blob, o.mesh, o.triangles, name)
+        if o.moving:
+            children.append(_glb_body(g, doc, blob, animation, time_input, name, mesh,
+                                      o.positions, None))
+        else:  # a still obstacle: its node's transform, no channel
+            doc.nodes.append(g.Node(name=name, mesh=mesh,
+                                    translation=[float(v) for v in o.positions[0]]))
+            children.append(len(doc.nodes) - 1)
+    doc.nodes.append(g.Node(name=OBSTACLES_STEM, children=children))
+    doc.scenes.append(g.Scene(name=OBSTACLES_STEM, nodes=[len(doc.nodes) - 1]))
+    doc.scene = 0
+    if animation.channels:
+        doc.animations.append(animation)
+    raw = blob.bytes()
+    doc.buffers.append(g.Buffer(byteLength=len(raw)))
+    doc.set_binary_blob(raw)
+    doc.save_binary(str(path))
+    return path

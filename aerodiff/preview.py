@@ -130,7 +130,9 @@ class Preview:
     Attributes:
         figure: the matplotlib Figure; ``ax_flow`` (None without streamlines) and
             ``ax_paths`` its Axes; ``lines`` the path of each body (Line2D, gid
-            ``"preview:<group>:<b>"``).
+            ``"preview:<group>:<b>"``); ``obstacle_artists`` the scene's obstacles under the
+            paths (as :func:`aerodiff.plot.regions` draws them, gids
+            ``"region:<i>:obstacle"``), redrawn when a slider moves one.
         values: the current parameter values; ``last_update_s``: the last update's wall time
             (simulation and redraw, not the canvas's rendering), ``last_simulate_s`` the
             simulation's part.
@@ -166,6 +168,8 @@ class Preview:
         self._centroids = self._simulate(self.values)
         self.lines = self._draw_paths()
         self._rescale()
+        self.obstacle_artists: list = []
+        self._draw_obstacles()
         self._flow = (None if ax_flow is None else
                       _FlowPanel(ax_flow, self._scene_at(self.values).flow, plane, extent,
                                  density))
@@ -193,6 +197,25 @@ class Preview:
         self.ax_paths.set_xlabel(f"{self.projection[0]} (m)")
         self.ax_paths.set_ylabel(f"{self.projection[1]} (m)")
         return lines
+
+    def _draw_obstacles(self):
+        """The scene's obstacles under the paths, as :func:`aerodiff.plot.regions` draws
+        them (their sections through the middle, at t = 0), with the current values."""
+        from .plot import regions
+
+        for artist in self.obstacle_artists:
+            artist.remove()
+        self.obstacle_artists = []
+        obstacles = self._scene_at(self.values).obstacles
+        if not obstacles:
+            return
+        ax = self.ax_paths
+        before = set(ax.get_children())
+        limits = ax.get_xlim(), ax.get_ylim()
+        regions(obstacles, ax, projection=self.projection)
+        ax.set_xlim(*limits[0])  # the paths frame the view; a plane's section fills it
+        ax.set_ylim(*limits[1])
+        self.obstacle_artists = [a for a in ax.get_children() if a not in before]
 
     def _scene_at(self, values: dict[str, float]) -> Scene:
         return _set(self.scene, self._paths, self._indices,
@@ -269,6 +292,8 @@ class Preview:
         for b, line in enumerate(self.lines):
             line.set_data(self._centroids[:, b, i], self._centroids[:, b, j])
         self._rescale()
+        if any(n.startswith("obstacles.") for n in values):  # a slider moved an obstacle
+            self._draw_obstacles()
         self._update_flow()
         self._title()
         from matplotlib.backends.backend_agg import FigureCanvasAgg

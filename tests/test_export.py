@@ -8,6 +8,7 @@ import json
 import math
 import sys
 
+import equinox as eqx
 import jax
 import numpy as np
 import pytest
@@ -519,3 +520,82 @@ def test_cli_refuses_a_bad_fps(tmp_path, fps):
         status = cli.main(["solve", str(tmp_path / "scene.toml"), "--export", str(tmp_path),
                            "--fps", fps])
     assert status == 2 and "--fps must be a positive number" in stderr.getvalue()
+
+
+# --- obstacles ------------------------------------------------------------------------------
+
+def _obstacles():
+    track = ad.Track([0.0, 0.4], [[0.0, 0.0, 0.2], [0.4, 0.0, 0.6]])
+    faces = [[0, 1, 2], [0, 2, 3]]
+    return {"lift": ad.BoxObstacle(track, [0.4, 0.3, 0.2]),
+            "bin": ad.Bin([1.0, 0.0, 0.0], 0.3, 0.5, thickness=0.05, floor=0.03),
+            "crate": ad.Bin([2.0, 0.0, 0.0], 0.3, 0.5, shape="square"),
+            "ball": ad.SphereObstacle([0.0, 1.0, 0.5], 0.25),
+            "post": ad.CylinderObstacle([0.0, -1.0, 0.0], [0.2, 0.0, 0.8], 0.1),
+            "floor": ad.PlaneObstacle([0.0, 0.0, -0.5], [0.0, 0.3, 1.0]),
+            "slide": ad.MeshObstacle([[0, 0, 1], [1, 0, 0.5], [1, 1, 0.5], [0, 1, 1]], faces)}
+
+
+# compiled: evaluated op by op, the distances took seconds per obstacle
+_distance = eqx.filter_jit(lambda obstacle, points: obstacle.signed_distance(points))
+
+
+def test_obstacles_are_written_with_their_surfaces_and_keyframed_positions(traj, tmp_path):
+    """Each obstacle's surface (every vertex on the solid's surface, a sheet's on its
+    mid-surface) and its position at every frame (a Track's, interpolated by hand), in NPZ,
+    CSV, glTF and the manifest, turned y-up."""
+    obstacles = _obstacles()
+    formats = ("npz", "csv", "gltf") if _has_pygltflib() else ("npz", "csv")
+    written = ex.export(traj, tmp_path, fps=25, groups=["dust"], formats=formats,
+                        obstacles=obstacles)
+    names = {p.name for p in written}
+    assert {"obstacles.npz", "obstacles.csv", "obstacles_mesh.csv",
+            "obstacles_triangles.csv"} <= names
+    times = np.arange(11) / 25
+    z = np.load(tmp_path / "obstacles.npz")
+    assert list(z["names"]) == list(obstacles)
+    np.testing.assert_allclose(z["times"], times)
+    lift = np.stack([np.interp(times, [0.0, 0.4], [a, b]) for a, b in ((0, 0.4), (0, 0),
+                                                                        (0.2, 0.6))], -1)
+    np.testing.assert_allclose(z["lift.positions"], to_y(lift), atol=1e-6)
+    np.testing.assert_allclose(z["bin.positions"], to_y(np.tile([1.0, 0.0, 0.0], (11, 1))))
+    for name, obstacle in obstacles.items():
+        at = np.asarray(z[f"{name}.positions"][0]) @ C  # back to z-up
+        mesh, tris = np.asarray(z[f"{name}.mesh"]) @ C + at, z[f"{name}.triangles"]
+        assert tris.min() == 0 and tris.max() == len(mesh) - 1, name
+        want = -0.02 if name == "slide" else 0.0  # a sheet's mid-surface
+        d = np.asarray(_distance(obstacle, np.asarray(mesh, np.float32)))
+        np.testing.assert_allclose(d, want, atol=1e-5, err_msg=name)
+    with (tmp_path / "obstacles.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 11 * len(obstacles)
+    row = next(r for r in rows if r["obstacle"] == "lift" and r["frame"] == "5")
+    np.testing.assert_allclose([float(row[k]) for k in ("px", "py", "pz")],
+                               z["lift.positions"][5], rtol=1e-7)
+    with (tmp_path / "obstacles_triangles.csv").open() as f:
+        assert sum(1 for r in csv.DictReader(f) if r["obstacle"] == "slide") == 2
+    manifest = json.loads((tmp_path / "export.json").read_text())["obstacles"]
+    assert manifest["lift"]["kind"] == "box" and manifest["lift"]["moving"] is True
+    assert manifest["lift"]["centre"]["times"] == [0.0, pytest.approx(0.4)]
+    assert manifest["crate"]["shape"] == "square" and manifest["bin"]["moving"] is False
+    if "gltf" in formats:
+        import pygltflib
+
+        doc = pygltflib.GLTF2().load_binary(str(tmp_path / "obstacles.glb"))
+        root = doc.nodes[doc.scenes[doc.scene].nodes[0]]
+        assert [doc.nodes[c].name for c in root.children] == list(obstacles)
+        (anim,) = doc.animations  # the lift's translation only: the rest stand
+        (channel,) = anim.channels
+        assert doc.nodes[channel.target.node].name == "lift"
+        np.testing.assert_allclose(read(doc, anim.samplers[channel.sampler].output),
+                                   z["lift.positions"], atol=1e-6)
+        ball = doc.nodes[root.children[3]]
+        np.testing.assert_allclose(ball.translation, z["ball.positions"][0], atol=1e-6)
+
+
+def test_bad_obstacles_are_refused_by_name(traj, tmp_path):
+    with pytest.raises(TypeError, match="obstacles must be a Scene or a dict"):
+        ex.export(traj, tmp_path, obstacles=[ad.SphereObstacle([0, 0, 0], 1.0)])
+    renamed = Trajectory(traj.times, {"obstacles": traj["dust"]}, traj.finite, traj.result)
+    with pytest.raises(ValueError, match="a body group is named 'obstacles'"):
+        ex.export(renamed, tmp_path, obstacles={"ball": ad.SphereObstacle([0, 0, 0], 1.0)})

@@ -140,3 +140,28 @@ def test_streamlines_follow_the_flow_and_redraw_in_place(pv):
     p.update(**{"flow.swirl.strength": -2.0})
     assert [a.get_gid() for a in p.ax_flow.lines] == ["glyph:vortex:swirl:0"]
     assert p.ax_flow.lines[0].get_marker() == r"$\circlearrowright$"
+
+
+def test_the_paths_panel_draws_the_obstacles_and_moves_them_with_their_slider():
+    """The scene's obstacles under the paths, as plot.regions draws them; a slider on an
+    obstacle's position redraws its section there."""
+    x0 = np.array([[0.0, 0.0, 1.0], [0.3, 0.0, 1.2]])
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"dust": ad.Particles(x0, drag=0.0)},
+                     obstacles={"box": ad.BoxObstacle([0.0, 0.0, 0.2], [0.6, 0.6, 0.4]),
+                                "bin": ad.Bin([1.0, 0.0, 0.0], 0.3, 0.5)})
+    p = preview.Preview(scene, {"obstacles.box.centre[0]": (-0.5, 0.5)}, 0.2, 0.02,
+                        group="dust", save_every=5, substeps=25, streamlines=False)
+    gids = {a.get_gid() for a in p.obstacle_artists}
+    assert gids == {"region:0:obstacle", "region:1:obstacle"}
+
+    def box_x():
+        (patch,) = [a for a in p.obstacle_artists if a.get_label() == "box (obstacle)"]
+        x = patch.get_path().vertices[:, 0]
+        return 0.5 * (x.min() + x.max())
+
+    assert box_x() == pytest.approx(0.0, abs=0.01)
+    p.update(**{"obstacles.box.centre[0]": 0.4})
+    assert box_x() == pytest.approx(0.4, abs=0.01)
+    assert len(p.obstacle_artists) == len({id(a) for a in p.obstacle_artists})
+    assert {a.get_gid() for a in p.obstacle_artists} == gids
