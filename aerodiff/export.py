@@ -18,7 +18,8 @@ Animators finish in Blender, Houdini or Maya. :func:`export` writes, per body gr
   mesh gives the leaf), a particle node with a small octahedron; one animation GROUP with
   LINEAR translation (and, for leaves, rotation) channels sampled at the frame times. glTF
   interpolates rigid motion only: a leaf's small spring deformation is in the NPZ and CSV.
-- with ``obstacles=scene``, the scene's solid obstacles: ``obstacles.npz`` (per obstacle
+- given the scene (``obstacles=scene``, or ``triangles=scene`` as ``aerodiff solve
+  --export`` passes it), its solid obstacles: ``obstacles.npz`` (per obstacle
   ``NAME.mesh`` (V, 3), its surface relative to its position, ``NAME.triangles`` (T, 3) and
   ``NAME.positions`` (K, 3) at the frame times: a keyframed ``centre`` or ``point`` (a
   Track) moves, the others stand), ``obstacles.csv`` (``frame, time, obstacle, px, py,
@@ -55,6 +56,7 @@ from ._checks import positive_number
 from ._version import __version__
 from .body.leaves import leaf_triangles
 from .obstacles import AbstractObstacle
+from .scene import Scene
 from .sim import Trajectory
 from .tracks import Track, interpolate
 
@@ -163,7 +165,8 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
         particle_size: m, the size of the octahedron that stands for a particle in glTF.
         obstacles: the :class:`~aerodiff.Scene` that was simulated (its obstacles) or a
             dict name -> obstacle: written too, as ``obstacles.*`` (see the module
-            docstring); default none.
+            docstring); default the obstacles of ``triangles`` when it is the Scene (``{}``
+            writes none).
 
     Returns:
         The paths written.
@@ -180,6 +183,8 @@ def export(traj: Trajectory, directory: str | Path, fps: float = 24,
         raise ValueError(f"up must be 'y' (glTF, Houdini, Maya) or 'z' (aerodiff), got {up!r}")
     positive_number("particle_size", particle_size, "of m")
     gltf = _import_pygltflib() if "gltf" in formats else None  # fail before writing anything
+    if obstacles is None and isinstance(triangles, Scene):
+        obstacles = triangles  # the scene that was simulated: its solids go with it
     solids = _check_obstacles(obstacles, _check_groups(traj, groups))
     times, frames = resample(traj, fps, groups)
     fps = float(fps)
@@ -663,8 +668,6 @@ class _ObstacleData:
 
 
 def _check_obstacles(obstacles, groups) -> dict[str, AbstractObstacle]:
-    from .scene import Scene
-
     if obstacles is None:
         return {}
     if isinstance(obstacles, Scene):

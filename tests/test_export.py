@@ -593,6 +593,19 @@ def test_obstacles_are_written_with_their_surfaces_and_keyframed_positions(traj,
         np.testing.assert_allclose(ball.translation, z["ball.positions"][0], atol=1e-6)
 
 
+def test_the_scene_given_for_the_leaves_triangles_brings_its_obstacles(traj, scene, tmp_path):
+    """export(..., triangles=scene), as ``aerodiff solve --export`` calls it, writes the
+    scene's obstacles too; ``obstacles={}`` none."""
+    solid = eqx.tree_at(lambda s: s.obstacles, scene,
+                        {"ball": ad.SphereObstacle([0.0, 0.0, -1.0], 0.5)})
+    names = {p.name for p in ex.export(traj, tmp_path / "a", groups=["dust"],
+                                       formats=("npz",), triangles=solid)}
+    assert "obstacles.npz" in names
+    names = {p.name for p in ex.export(traj, tmp_path / "b", groups=["dust"],
+                                       formats=("npz",), triangles=solid, obstacles={})}
+    assert "obstacles.npz" not in names
+
+
 def test_bad_obstacles_are_refused_by_name(traj, tmp_path):
     with pytest.raises(TypeError, match="obstacles must be a Scene or a dict"):
         ex.export(traj, tmp_path, obstacles=[ad.SphereObstacle([0, 0, 0], 1.0)])
