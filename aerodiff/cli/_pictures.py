@@ -162,13 +162,15 @@ def write_picture(path: Path, traj: Trajectory, scene: Scene, name: str,
     heights = np.clip(heights, 1.6, 6.0)
     fig = Figure(figsize=(width, float(heights.sum()) + 1.6), layout="constrained")
     side, top = fig.subplots(2, 1, height_ratios=tuple(heights))
+    obstacles = list(scene.obstacles.values()) or None  # as solid sections
     for i, k in enumerate(scene.bodies):
         plot.trajectories(traj, k, ax=side, projection="xz", ground=scene.ground,
-                          title="side view (x-z)", legend=i == 0, flow=scene.flow)
+                          title="side view (x-z)", legend=i == 0, flow=scene.flow,
+                          targets=obstacles)
         plot.trajectories(traj, k, ax=top, projection="xy", ground=None,
                           title="top view (x-y)" + ("" if to_scale[1] else
                                                     " (y stretched: not to scale)"),
-                          legend=False, flow=scene.flow)
+                          legend=False, flow=scene.flow, targets=obstacles)
     _limits(side, lo[[0, 2]], hi[[0, 2]], bool(to_scale[0]))
     _limits(top, lo[[0, 1]], hi[[0, 1]], bool(to_scale[1]))
     counts = ", ".join(f"{b.count} {k}" for k, b in scene.bodies.items())

@@ -32,9 +32,10 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 
 from .._checks import as_float_array, is_concrete
 from .._numerics import safe_norm
-from ..geometry import AbstractRegion, Box, Disk
+from ..geometry import AbstractRegion, Box, Cylinder, Disk
+from ..obstacles import Bin
 from ..sim import Trajectory
-from ..tracks import catmull_rom, interpolate
+from ..tracks import Track, catmull_rom, interpolate
 
 HINGE_WIDTH = 0.005
 """m: the width over which :func:`smooth_hinge` rounds the corner of max(s, 0)."""
@@ -531,6 +532,20 @@ class Capture(AbstractTarget):
     built-in leaf problem uses 2.0. For particles solved with exact gradients, :class:`Avoid`
     targets on the bin's wall serve better: the entry penalty makes those solves worse.
 
+    Bin (a solid :class:`~aerodiff.Bin` obstacle of the scene): captured when inside the bin
+    at ``by``: above its floor, inside its wall, below its rim (in the bin's frame at that
+    time, so a bin whose centre is a Track carries its mouth along). The walls are solid, so
+    a body gets in only through the mouth, and one that bounced out does not count. The
+    residual per body is ``weight * goal_hinge(cavity(by) + margin)`` for a body inside the
+    bin at ``by`` or one that went in through the mouth before (so one that came out again
+    is drawn back in), with ``cavity(by)`` the signed distance of its centroid at ``by`` to
+    the bin's inside; any other body's is ``weight * goal_hinge(mouth)``, the mouth's gap
+    above (the mouth is the disk of the inner radius at the rim; the soft minimum over the
+    flight, so a body far away is guided to it; the cavity's distance would pull it through
+    the wall). Pass the obstacle that stands in
+    the scene (``scene.obstacles["bin"]``): the target reads its pose and size, and does
+    not follow a solve that frees them.
+
     Volume: captured when inside at ``by``; residual
     ``weight * goal_hinge(region.signed_distance(centroid(by)))``.
     """
@@ -557,10 +572,23 @@ class Capture(AbstractTarget):
         self.entry_penalty = _check_number(f"Capture({bodies})", "entry_penalty",
                                            entry_penalty, minimum=0.0)
         self.margin = _check_number(f"Capture({bodies})", "margin", margin, minimum=0.0)
-        if isinstance(self.region, Disk) and is_concrete(self.region.radius) and \
+        if isinstance(self.region, Disk | Bin) and is_concrete(self.region.radius) and \
                 np.float32(self.margin) >= np.asarray(self.region.radius, np.float32):
             raise ValueError(f"Capture({bodies}): margin = {self.margin:g} m must be less than "
                              f"the mouth's radius {float(self.region.radius):g} m")
+
+    def mouth(self) -> Disk | None:
+        """The mouth bodies go in through, in world coordinates: the region itself for a
+        Disk, a :class:`~aerodiff.Bin`'s mouth (where the bin is at ``by``) for a bin, None
+        for a volume."""
+        if isinstance(self.region, Disk):
+            return self.region
+        if not isinstance(self.region, Bin):
+            return None
+        local, there = _bin_mouth(self.region), self.region.at(self.by)
+        assert isinstance(there, Bin)
+        return Disk(centre=local.centre + jnp.asarray(there.centre), normal=local.normal,
+                    radius=local.radius)
 
     def _kind_label(self) -> str:
         region = _region_name(self.region)
@@ -579,23 +607,41 @@ class Capture(AbstractTarget):
 
     def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
         c = self._centroids(traj)
+        if isinstance(self.region, Bin):
+            c = _in_bin_frame(self.region, traj.times, c)
+            mouth = _bin_mouth(self.region)
+            a, b, valid = _segments_to(traj.times, c, self.by)
+            went_in = jnp.any(_capturing(mouth, a, b, valid, _was_inside(mouth, a)), axis=0)
+            cavity = _bin_cavity(self.region).signed_distance(interpolate(traj.times, c, self.by))
+            # a body in the bin, or one that went in and out again, is scored by where it is
+            # at the deadline; any other by its flight's gap to the mouth (the cavity's
+            # distance would pull it through the wall)
+            inside = went_in | (cavity <= 0.0)
+            guide = self._mouth_distance(traj.times, c, mouth)
+            return self.weight * goal_hinge(jnp.where(inside, cavity + self.margin, guide))
         if not isinstance(self.region, Disk):
             x = interpolate(traj.times, c, self.by)
             return self.weight * goal_hinge(self.region.signed_distance(x) + self.margin)
-        disk = _shrunk(self.region, self.margin)
-        a, b, valid = _segments_to(traj.times, c, self.by)
+        return self.weight * goal_hinge(self._mouth_distance(traj.times, c, self.region))
+
+    def _mouth_distance(self, times, c, mouth: Disk) -> Float[Array, " B"]:
+        """How far each body's flight came from passing through ``mouth`` (shrunk by the
+        margin) by the deadline, m: the soft minimum of the segments' gaps, plus the entry
+        term when ``entry_penalty`` > 0."""
+        disk = _shrunk(mouth, self.margin)
+        a, b, valid = _segments_to(times, c, self.by)
         gap = _mouth_gap(disk, a, b)
         # Segments after the deadline drop out.
         keep = valid[:, None]
         if not self.entry_penalty:
-            return self.weight * goal_hinge(_soft_min(gap, keep, self.softness))
+            return _soft_min(gap, keep, self.softness)
         # Nor do the segments after the body was in the bin (the first always counts: a body
         # that starts in the bin is scored by it).
         was_inside = _was_inside(disk, a)
         outside = keep & ~was_inside
         soft_min = _soft_min(gap, outside.at[0].set(valid[0]), self.softness)
         depth = _entry_depth(disk, a, b, valid, was_inside, outside)
-        return self.weight * goal_hinge(soft_min + self.entry_penalty * depth)
+        return soft_min + self.entry_penalty * depth
 
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
         return self._met(traj, 0.0)
@@ -605,6 +651,10 @@ class Capture(AbstractTarget):
 
     def _met(self, traj: Trajectory, margin: float) -> Bool[Array, " B"]:
         c = self._centroids(traj)
+        if isinstance(self.region, Bin):
+            x = interpolate(traj.times, _in_bin_frame(self.region, traj.times, c), self.by)
+            cavity = _bin_cavity(self.region)
+            return cavity.signed_distance(x) <= -margin if margin else cavity.contains(x)
         if not isinstance(self.region, Disk):
             x = interpolate(traj.times, c, self.by)
             return self.region.signed_distance(x) <= -margin if margin else \
@@ -613,6 +663,35 @@ class Capture(AbstractTarget):
         a, b, valid = _segments_to(traj.times, c, self.by)
         was_inside = _was_inside(disk, a)
         return jnp.any(_capturing(disk, a, b, valid, was_inside), axis=0)
+
+
+def _in_bin_frame(bin_: Bin, times, c: Float[Array, "F B 3"]) -> Float[Array, "F B 3"]:
+    """Centroids relative to the bin's floor centre at each frame's time (a bin whose centre
+    is a Track carries its mouth and cavity along)."""
+    if isinstance(bin_.centre, Track):
+        centre = jax.vmap(bin_.centre)(times)
+    else:
+        centre = jnp.broadcast_to(bin_.centre, (times.shape[0], 3))
+    return c - centre[:, None, :]
+
+
+def _bin_mouth(bin_: Bin) -> Disk:
+    """The bin's mouth in its own frame: the disk of the inner radius at the rim, facing up
+    (a square bin's: the disk inscribed in its square mouth)."""
+    zero = jnp.zeros_like(bin_.height)
+    return Disk(centre=jnp.stack([zero, zero, bin_.height]), normal=[0.0, 0.0, 1.0],
+                radius=bin_.radius)
+
+
+def _bin_cavity(bin_: Bin) -> AbstractRegion:
+    """The air inside the bin in its own frame: above the floor, inside the wall, up to the
+    rim."""
+    zero = jnp.zeros_like(bin_.height)
+    if bin_.shape == "square":
+        r = bin_.radius
+        return Box(lo=jnp.stack([-r, -r, bin_.floor]), hi=jnp.stack([r, r, bin_.height]))
+    return Cylinder(centre=jnp.stack([zero, zero, bin_.floor]),
+                    axis=jnp.stack([zero, zero, bin_.height - bin_.floor]), radius=bin_.radius)
 
 
 class Avoid(AbstractTarget):

@@ -384,6 +384,16 @@ def _solve_settings(at: Where, table) -> Settings:
     return settings
 
 
+def _obstacle_region(at: Where, key: str, v: str, scene: Scene) -> AbstractObstacle:
+    """A target's region given as ``"obstacles.NAME"``: that obstacle of the scene."""
+    prefix, _, name = v.partition(".")
+    if prefix != "obstacles" or name not in scene.obstacles:
+        have = ", ".join(f"obstacles.{n}" for n in scene.obstacles) or "none"
+        raise at.error(key, f"a region given by name must be one of the scene's obstacles "
+                       f"(\"obstacles.NAME\"; the scene has: {have}), got {v!r}")
+    return scene.obstacles[name]
+
+
 def _target(at: Where, table, scene: Scene, t1: float) -> AbstractTarget:
     kind = read_kind(at, table, TARGET_KINDS, "target")
     cls = TARGET_KINDS[kind]
@@ -396,6 +406,8 @@ def _target(at: Where, table, scene: Scene, t1: float) -> AbstractTarget:
         default = params[key].default
         if key == "bodies":
             kwargs[key] = read_string(at, key, v, sorted(scene.bodies))
+        elif key == "region" and isinstance(v, str):
+            kwargs[key] = _obstacle_region(at, key, v, scene)
         elif key == "region":
             kwargs[key] = read_region(at, key, v)
         elif key == "name":

@@ -19,7 +19,7 @@ from ..body.particles import Particles
 from ..design import AbstractTarget, FreeParameters
 from ..design import free as free_parameters
 from ..geometry import AbstractRegion
-from ..obstacles import Contact
+from ..obstacles import AbstractObstacle, Contact
 from ..scene import Scene
 from ._encode import encode_value, number_data, plain_data
 from ._read import from_spec
@@ -89,7 +89,7 @@ def to_spec(scene: Scene, targets=(), free=None, settings=None, *, holdout=None,
         spec["obstacles"] = {name: _obstacle_table(f"obstacles.{name}", obstacle)
                              for name, obstacle in scene.obstacles.items()}
     if targets:
-        spec["targets"] = [_target_table(k, t) for k, t in enumerate(targets)]
+        spec["targets"] = [_target_table(k, t, scene) for k, t in enumerate(targets)]
     if free is not None:
         spec["free"] = _free_table(scene, free)
     spec["solve"] = _solve_table(settings)
@@ -250,7 +250,7 @@ def _obstacle_table(where: str, obstacle) -> dict[str, Any]:
     return table
 
 
-def _target_table(k: int, target) -> dict[str, Any]:
+def _target_table(k: int, target, scene: Scene) -> dict[str, Any]:
     kind = next((name for name, cls in TARGET_KINDS.items() if type(target) is cls), None)
     if kind is None:
         raise ValueError(f"to_spec: targets[{k}] is a {type(target).__name__}, which a scene "
@@ -265,7 +265,9 @@ def _target_table(k: int, target) -> dict[str, Any]:
                              and isinstance(value, bool | int | float | str)
                              and value == param.default):
             continue
-        if isinstance(value, AbstractRegion):
+        if isinstance(value, AbstractObstacle):
+            table[key] = _obstacle_reference(k, target, value, scene)
+        elif isinstance(value, AbstractRegion):
             table[key] = encode_value(value)
         elif isinstance(value, bool | str):
             table[key] = value
@@ -274,6 +276,16 @@ def _target_table(k: int, target) -> dict[str, Any]:
         else:
             table[key] = encode_value(value)
     return table
+
+
+def _obstacle_reference(k: int, target, obstacle, scene: Scene) -> str:
+    """``"obstacles.NAME"``: the scene's obstacle that a target's region is."""
+    for name, o in scene.obstacles.items():
+        if o is obstacle or eqx.tree_equal(o, obstacle) is True:
+            return f"obstacles.{name}"
+    raise ValueError(f"to_spec: targets[{k}] ({target.label}) has an obstacle for its region "
+                     "that is not one of the scene's obstacles; a scene file names it "
+                     "(region = \"obstacles.NAME\"), so put it in Scene(obstacles=...)")
 
 
 def _side(value, open_side: float):

@@ -102,12 +102,16 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
             _draw_region(ax, region, projection, gid, c, alpha / 3, legend=legend,
                          edge=dict(ls=":", lw=0.9))
             continue  # no name in place: the legend says what the light zones are
-        bin_mouth = isinstance(item, Capture) and isinstance(region, Disk)
+        mouth = item.mouth() if isinstance(item, Capture) else None
+        bin_mouth = mouth is not None
         legend = f"{text} (bin)" if bin_mouth else text
-        _draw_region(ax, region, projection, gid, c, alpha, legend=legend,
+        # a solid Bin is drawn as the scene's obstacle: its target is the mouth alone
+        drawn = region if mouth is None else mouth
+        _draw_region(ax, drawn, projection, gid, c, alpha, legend=legend,
                      edge=dict(lw=2.2) if bin_mouth else None)
         if bin_mouth and isinstance(region, Disk):
             _draw_bin(ax, region, projection, f"{gid}:bin", c)
+        region = drawn
         if labels:
             _label(ax, _region_anchor(region), projection, text, color=c, gid=gid)
     return ax

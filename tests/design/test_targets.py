@@ -280,6 +280,66 @@ def test_capture_volume_inside_at_deadline():
                                rtol=1e-5)
 
 
+BIN = ad.Bin([2.0, 0.0, 0.0], radius=0.3, height=0.9, thickness=0.04)
+
+
+def test_capture_in_a_bin_counts_who_is_inside_at_the_deadline():
+    """A bin at (2, 0, 0), mouth 0.9 m up, floor 4 cm: in through the mouth and staying
+    (met, residual 0); in and out again (not met, drawn back: 0.6 m above the rim at 2 s);
+    passing beside it (not met, guided by its gap to the mouth: 0.7 m outside the rim);
+    resting inside from the start (met, residual 0)."""
+    times = np.linspace(0.0, 2.0, 9)
+    stays = line([2.1, 0.0, 2.0], [2.1, 0.0, 0.5], times, 0, 2)
+    out = np.concatenate([line([2.1, 0.0, 2.0], [2.1, 0.0, 0.5], times[:5], 0, 1),
+                          line([2.1, 0.0, 0.5], [2.1, 0.0, 1.5], times[5:], 1, 2)])
+    beside = line([3.0, 0.0, 2.0], [3.0, 0.0, 0.1], times, 0, 2)
+    resting = np.broadcast_to([2.0, 0.1, 0.3], (times.size, 3))
+    tr = traj(times, np.stack([stays, out, beside, resting], 1))
+    cap = Capture("leaves", BIN, by=2.0, softness=1e-4)
+    np.testing.assert_array_equal(met(cap, tr), [True, False, False, True])
+    r = res(cap, tr)
+    np.testing.assert_allclose(r[[0, 3]], 0.0, atol=0.0)
+    np.testing.assert_allclose(r[1], goal(0.6), rtol=1e-5)
+    np.testing.assert_allclose(r[2], goal(0.7), rtol=1e-3)
+    # a margin asks the centroid 0.1 m inside: the resting one is 0.26 m above the floor's
+    # top and 0.2 m from the wall, so it stays met; the residual of the one that came out
+    # grows by the margin
+    near = Capture("leaves", BIN, by=2.0, softness=1e-4, margin=0.1)
+    np.testing.assert_array_equal(np.asarray(near.met_with_margin(tr)), [True, False, False, True])
+    np.testing.assert_allclose(res(near, tr)[1], goal(0.7), rtol=1e-5)
+    assert near.mouth() is not None
+    np.testing.assert_allclose(np.asarray(near.mouth().centre), [2.0, 0.0, 0.9])
+    # finite gradients everywhere: on the axis, on the rim's circle, at the floor's centre
+    probe = np.array(tr.times.shape[0] * [[[2.0, 0.0, 0.9], [2.3, 0.0, 0.9], [2.0, 0.0, 0.04]]])
+    g = jax.grad(lambda c: jnp.sum(near.residuals(traj(times, c)) ** 2))(jnp.asarray(probe))
+    assert np.all(np.isfinite(np.asarray(g)))
+
+
+def test_capture_in_a_moving_bin_reads_the_bin_where_it_is():
+    """A bin carried 1 m along x over 2 s (a Track): a body resting at x = 1 is inside it at
+    2 s, one resting at x = 0 (inside it at 0 s) is not; its mouth is where the bin is at
+    the deadline."""
+    moving = ad.Bin(ad.Track([0.0, 2.0], [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), radius=0.3,
+                    height=0.9)
+    resting = np.broadcast_to([[1.0, 0.0, 0.5], [0.0, 0.0, 0.5]], (TIMES.size, 2, 3))
+    cap = Capture("leaves", moving, by=2.0)
+    np.testing.assert_array_equal(met(cap, traj(TIMES, resting)), [True, False])
+    np.testing.assert_allclose(np.asarray(cap.mouth().centre), [1.0, 0.0, 0.9], atol=1e-6)
+
+
+def test_capture_in_a_square_bin_uses_its_square_inside():
+    square = ad.Bin([0.0, 0.0, 0.0], radius=0.3, height=0.9, shape="square")
+    corner = np.broadcast_to([0.28, 0.28, 0.5], (TIMES.size, 3))  # in the square, not the disk
+    tr = traj(TIMES, corner[:, None])
+    np.testing.assert_array_equal(met(Capture("leaves", square, by=2.0), tr), [True])
+    np.testing.assert_array_equal(met(Capture("leaves", BIN, by=2.0), tr), [False])
+
+
+def test_capture_margin_must_fit_in_the_bin():
+    with pytest.raises(ValueError, match=r"margin = 0\.3 m must be less than the mouth's radius"):
+        Capture("leaves", BIN, by=1.0, margin=0.3)
+
+
 def test_capture_gradient_matches_finite_differences(x64):
     # A curved flight past and through the mouth's plane, outside the rim, in float64.
     key = jax.random.key(3)

@@ -441,6 +441,10 @@ CASES = [
     (BASE + "\n[holdout.leaves]\nseed = 1\n",
      r"\[holdout\] leaves: not a body group of \[bodies\]; .*dust"),
     (BASE + "\n[holdout.dust]\nspeed = 1\n", r"\[holdout\.dust\] speed: unknown key"),
+    (_sub("region = {sphere = {centre = [1.0, 0.0, 1.0], radius = 0.3}}",
+          'region = "obstacles.bin"'),
+     r"\[\[targets\]\] #1 region: a region given by name must be one of the scene's "
+     r"obstacles \(\"obstacles\.NAME\"; the scene has: none\), got 'obstacles\.bin'"),
 ]
 
 
@@ -552,8 +556,11 @@ def test_to_spec_refuses_leaves_without_a_recipe_or_with_a_wrong_one():
 
 
 @pytest.mark.parametrize("name, size", [("path", {}), ("cyclone_bin", {"body": "particles"}),
-                                        ("cyclone_bin", {"body": "leaves", "n": 2})],
-                         ids=["path", "cyclone_bin-particles", "cyclone_bin-leaves"])
+                                        ("cyclone_bin", {"body": "leaves", "n": 2}),
+                                        ("cyclone_bin", {"body": "leaves", "n": 2,
+                                                         "solid": True})],
+                         ids=["path", "cyclone_bin-particles", "cyclone_bin-leaves",
+                              "cyclone_bin-solid"])
 def test_built_in_problem_saves_and_loads_back(tmp_path, name, size):
     p = ad.scenes.problem(name, small=True, **size)
     loaded = io.load(io.save(p, tmp_path / f"{name}.toml"))
@@ -567,7 +574,10 @@ def test_built_in_problem_saves_and_loads_back(tmp_path, name, size):
     # the leaf problem's shadow gradients and wall-entry charge travel with the file
     assert loaded.settings.gradients == ("shadow" if size.get("body") == "leaves" else "exact")
     assert loaded.solve_kwargs()["gradients"] == loaded.settings.gradients
-    if name == "cyclone_bin":
+    if name == "cyclone_bin" and size.get("solid"):  # the Capture names the solid bin
+        assert 'region = "obstacles.bin"' in (tmp_path / f"{name}.toml").read_text()
+        assert loaded.targets[0].region is loaded.scene.obstacles["bin"]
+    elif name == "cyclone_bin":
         assert loaded.targets[0].entry_penalty == p.targets[0].entry_penalty
         assert (p.targets[0].entry_penalty > 0) == (size["body"] == "leaves")
     # a changed flow (as a solve gives) is written by with_solution
