@@ -44,6 +44,7 @@ from ._registry import stable_substeps as stable_substeps
 # isort: off
 # the scenes register as they are imported, in this order (``aerodiff demo --list``)
 from ._leaves import leaves as leaves
+from ._cyclone_bin import BIN as BIN
 from ._cyclone_bin import BIN_MOUTH as BIN_MOUTH
 from ._cyclone_bin import BIN_WALL_NAMES as BIN_WALL_NAMES
 from ._cyclone_bin import BIN_WALLS as BIN_WALLS
@@ -55,6 +56,7 @@ from ._cyclone_bin import cyclone_bin as cyclone_bin
 from ._cyclone_bin import cyclone_bin_problem as cyclone_bin_problem
 from ._slide import LANDING as LANDING
 from ._slide import SLIDE as SLIDE
+from ._slide import SLIDE_MESH as SLIDE_MESH
 from ._slide import slide as slide
 from ._slide import slide_problem as slide_problem
 from ._path import PATH_POINTS as PATH_POINTS

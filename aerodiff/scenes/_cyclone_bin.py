@@ -13,12 +13,18 @@ from ..flow.field import Flow
 from ..flow.primitives import PointSource, SpiralVortex, Uniform
 from ..flow.window import Window
 from ..geometry import Box, Disk
+from ..obstacles import Bin
 from ..scene import Scene
 from ._bodies import draw_bodies, recipes, stable_settings
 from ._registry import register, register_problem
 
 BIN_MOUTH = Disk(centre=[0.0, 0.0, 0.9], normal=[0.0, 0.0, 1.0], radius=0.3)
 """The bin's mouth in the ``cyclone_bin`` scene: 0.9 m up, radius 0.3 m, facing up."""
+
+BIN = Bin(centre=[0.0, 0.0, 0.0], radius=0.3, height=0.9)
+"""The ``cyclone_bin`` scene's bin as a solid obstacle (``solid=True``): an open-top round bin
+at the origin, its mouth :data:`BIN_MOUTH` (inner radius 0.3 m, 0.9 m up), wall and floor
+4 cm thick."""
 
 BIN_WALLS = (
     Box(lo=[-0.45, -0.45, -0.2], hi=[-0.3, 0.45, 0.85]),
@@ -61,7 +67,7 @@ def _cyclone_patch() -> Box:
 
 @register
 def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
-                body: str = "leaves") -> tuple[Scene, Settings]:
+                body: str = "leaves", solid: bool = False) -> tuple[Scene, Settings]:
     """Leaves lifted by an updraft and funnelled into a bin by a cyclone (paper, figs 5-7).
 
     A bin stands at the origin with its mouth 0.9 m up (radius 0.3 m, :data:`BIN_MOUTH`).
@@ -80,8 +86,10 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
     - ``inhale``: a point sink of -25 m^3/s in the bin, 0.4 m below the mouth (core 0.5 m),
       on the cyclone's centre: it pulls leaves above the mouth down through it.
 
-    Leaves pass through the bin's walls (there are no exact obstacles): those drawn in low
-    end up inside the bin without passing the mouth, which the Capture target does not count.
+    By default leaves pass through the bin's walls, as in the paper: those drawn in low end
+    up inside the bin without passing the mouth, which the Capture target does not count.
+    With ``solid=True`` the bin stands as a solid obstacle (:data:`BIN`,
+    ``scene.obstacles["bin"]``): its wall and floor collide.
 
     Arguments:
         n: number of bodies; default 100 (when ``small``: 12 leaves or 30 particle leaves,
@@ -90,6 +98,7 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
         small: a test size (fewer bodies, the same scene and span).
         body: ``"leaves"`` (six-triangle leaves, flat) or ``"particles"`` (particle leaves of
             the same masses and fall speeds, eq 6).
+        solid: whether the bin is a solid obstacle (default False).
 
     Returns:
         The scene and its settings: 4 s at dt = 1/240 s, frames every 4 steps, the fewest
@@ -98,8 +107,20 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
     if n is None:
         n = 100 if not small else 12 if body == "leaves" else 30
     bodies = draw_bodies(body, n, seed, _cyclone_patch(), flat=True)
-    scene = Scene(flow=_cyclone_flow(), bodies={"leaves": bodies}, ground=Ground(height=0.0))
+    scene = Scene(flow=_cyclone_flow(), bodies={"leaves": bodies}, ground=Ground(height=0.0),
+                  obstacles={"bin": BIN} if solid else None)
     return scene, stable_settings([scene], t1=4.0, dt=1 / 240, save_every=4)
+
+
+def _beside(bin_: Bin, width: float = 0.15) -> tuple[Box, ...]:
+    """The air just outside a solid bin's wall, ``width`` m thick, up to 5 cm below its rim
+    (four boxes around the wall's square)."""
+    r = float(bin_.radius + bin_.thickness)
+    big, top = r + width, float(bin_.height) - 0.05
+    return (Box(lo=[-big, -big, -0.2], hi=[-r, big, top]),
+            Box(lo=[r, -big, -0.2], hi=[big, big, top]),
+            Box(lo=[-r, -big, -0.2], hi=[r, -r, top]),
+            Box(lo=[-r, r, -0.2], hi=[r, big, top]))
 
 
 LEAF_MARGIN = 0.1
@@ -132,7 +153,8 @@ _CYCLONE_BOUNDS = {
 
 @register_problem("cyclone_bin")
 def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False,
-                        body: str = "leaves", max_steps: int | None = None) -> Problem:
+                        body: str = "leaves", max_steps: int | None = None,
+                        solid: bool = False) -> Problem:
     """Solve the cyclone bin: every body captured by the bin's mouth by t = 4 s.
 
     Targets: ``Capture("leaves", BIN_MOUTH, by=4.0, name="mouth")``, the goal, and one
@@ -176,14 +198,24 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     (``body="particles"``) keep exact gradients. Measured over instruction sets and seeds:
     ``benchmarks/README.md`` ("Robustness").
 
+    With ``solid=True`` the bin is a solid obstacle (:data:`BIN`) and the goal is
+    ``Capture("leaves", BIN, by=4.0, name="bin")``: inside the bin at t = 4 s (see
+    :class:`Capture`), with the four weak Avoid targets in the air just outside its wall
+    and no ``entry_penalty``. The sinks still draw air through the wall (the wind does not go
+    around the bin), so leaves that arrive low are pressed against its outside, and neither
+    the exact nor the shadow gradients see through the contact: measured at full size it
+    is the harder problem (``benchmarks/README.md``, "Solid bin"), so it is not the default.
+    Without the Avoid targets it is harder still (100 particle leaves, seed 0: 36 -> 41 of
+    100 caught, against 36 -> 100 with them).
+
     The design counts as solved (``result.successful``, the exit status of ``aerodiff demo``)
     when at least 95% of the bodies are captured (80% when ``small``).
 
     Arguments:
-        n, seed, small, body: as for :func:`cyclone_bin`.
+        n, seed, small, body, solid: as for :func:`cyclone_bin`.
         max_steps: the solver's iteration limit; default 40 (25 when ``small``).
     """
-    scene, settings = cyclone_bin(n=n, seed=seed, small=small, body=body)
+    scene, settings = cyclone_bin(n=n, seed=seed, small=small, body=body, solid=solid)
     held_out, _ = cyclone_bin(n=n, seed=seed + 1, small=small, body=body)
     strongest = eqx.tree_at(lambda s: s.flow, scene, _cyclone_flow(
         wind=6.0, updraft=7.0, swirl=20.0, sink=-100.0, inhale=-100.0, sink_height=0.2))
@@ -194,15 +226,17 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     seeds = tuple(seed + 2 + k for k in range(LEAF_ENSEMBLE)) if leaves else ()
     ensemble = tuple(cyclone_bin(n=n, seed=s, small=small, body=body)[0].bodies for s in seeds)
     steps = max_steps or (25 if small else 40)
-    solve = {"max_steps": steps, "goal_fraction": 0.8 if small else 0.95, "goals": ("mouth",),
+    goal = Capture("leaves", BIN, by=4.0, name="bin", margin=LEAF_MARGIN if leaves else 0.0) \
+        if solid else Capture("leaves", BIN_MOUTH, by=4.0, name="mouth",
+                              entry_penalty=LEAF_ENTRY_PENALTY if leaves else 0.0,
+                              margin=LEAF_MARGIN if leaves else 0.0)
+    walls = _beside(BIN) if solid else BIN_WALLS
+    solve = {"max_steps": steps, "goal_fraction": 0.8 if small else 0.95, "goals": (goal.name,),
              "ensemble": seeds, **({"gradients": "shadow", "patience": steps} if leaves else {})}
     return Problem(
         scene=scene,
-        targets=(Capture("leaves", BIN_MOUTH, by=4.0, name="mouth",
-                         entry_penalty=LEAF_ENTRY_PENALTY if leaves else 0.0,
-                         margin=LEAF_MARGIN if leaves else 0.0),
-                 *(Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT, name=wall_name)
-                   for wall, wall_name in zip(BIN_WALLS, BIN_WALL_NAMES, strict=True))),
+        targets=(goal, *(Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT, name=wall_name)
+                         for wall, wall_name in zip(walls, BIN_WALL_NAMES, strict=True))),
         free=fp,
         settings=stable_settings([scene, strongest], settings.t1, settings.dt,
                                  settings.save_every, **solve),

@@ -216,6 +216,28 @@ def _through_the_wall(traj, met) -> int:
     return sum(bool(inside[: np.argmax(through[:, i]) + 1, i].any()) for i in np.flatnonzero(met))
 
 
+def test_solid_bin_and_slide_stop_the_bodies_and_the_bin_counts_who_is_inside():
+    """With ``solid=True`` the bin and the slide are obstacles: 30 particle leaves of the
+    rough design never pass the middle of the bin's 4 cm wall or floor (measured: 1.05 cm
+    deep at most, a fast particle stopped by the penalty contact); the solid
+    bin's Capture counts those inside it at 4 s (measured at seed 0: 10 of 30, 11 through
+    its mouth); the solid problems name their obstacles."""
+    scene, settings = scenes.get("cyclone_bin", small=True, body="particles", solid=True)
+    assert scene.obstacles["bin"] is scenes.BIN
+    traj = ad.simulate(scene, **settings.simulate_kwargs())
+    c = np.asarray(traj["leaves"].centroids)
+    assert np.asarray(scenes.BIN.signed_distance(c)).min() > -0.02
+    inside = np.asarray(Capture("leaves", scenes.BIN, by=4.0).met(traj))
+    through = np.asarray(Capture("leaves", scenes.BIN_MOUTH, by=4.0).met(traj))
+    assert 3 <= inside.sum() <= through.sum() + 1 and _through_the_wall(traj, through) == 0
+    p = scenes.problem("cyclone_bin", small=True, body="particles", solid=True)
+    assert p.targets[0].region is scenes.BIN and p.goals == (0,)
+    assert [t.name for t in p.targets[1:]] == list(scenes.BIN_WALL_NAMES)
+    slide = scenes.problem("slide", small=True, solid=True)
+    assert slide.scene.obstacles["slide"] is scenes.SLIDE_MESH
+    assert slide.targets[0].region is scenes.SLIDE_MESH
+
+
 def test_cyclone_solve_holds_under_another_instruction_set(cyclone_solve):
     """The same small solve compiled for SSE4.2 (another CPU's float rounding, in a fresh
     process): within 2 bodies of 30 of this process's, caught and held out. Measured
