@@ -57,15 +57,20 @@ def bin_scenes(n: int):
 
 def timed_pair(scenes: dict, t1: float, substeps: int, repeats: int, vg_t1: float | None,
                target) -> dict:
-    """Forward (and value+gradient) of each scene at the same substeps, one after the
-    other; the ratios of the second and later scenes to the first."""
+    """Forward (and value+gradient) of each scene at the same substeps, in ``repeats``
+    interleaved rounds (each round times every scene once, after one compiling call each);
+    the ratios of the second and later scenes to the first are the medians of the rounds'
+    ratios, with their range (a noisy neighbour then slows both sides of a ratio alike)."""
+    import statistics
+
     import equinox as eqx
     import jax
     import jax.numpy as jnp
 
     import aerodiff as ad
 
-    out = {}
+    calls: dict[str, dict] = {}
+    out: dict[str, dict] = {}
     for name, scene in scenes.items():
         group = next(iter(scene.bodies))
 
@@ -74,11 +79,7 @@ def timed_pair(scenes: dict, t1: float, substeps: int, repeats: int, vg_t1: floa
                                check_stability=False, throw=False)
             return jax.block_until_ready(traj[group].centroids)
 
-        row = {"substeps_used": substeps,
-               "substeps_needed": ad.scenes.stable_substeps(scene, DT)}
-        fwd = C.time_calls(forward, repeats)
-        row.update(forward_median_s=fwd["median_s"], forward_compile_s=fwd["compile_s"],
-                   background_cores=fwd["background_cores"])
+        calls[name] = {"forward": forward}
         if vg_t1 is not None:
             @eqx.filter_jit
             @eqx.filter_value_and_grad
@@ -88,15 +89,37 @@ def timed_pair(scenes: dict, t1: float, substeps: int, repeats: int, vg_t1: floa
                                 check_stability=False, throw=False)[group].centroids[-1]
                 return jnp.mean(jnp.sum((c - jnp.asarray(target)) ** 2, -1))
 
-            vg = C.time_calls(lambda loss=loss, scene=scene: jax.block_until_ready(
-                loss(scene.flow)), repeats)
-            row.update(vg_median_s=vg["median_s"], vg_compile_s=vg["compile_s"])
-        out[name] = row
-    plain = out[next(iter(scenes))]
-    for name in list(scenes)[1:]:
-        out[name]["forward_ratio"] = out[name]["forward_median_s"] / plain["forward_median_s"]
-        if vg_t1 is not None:
-            out[name]["vg_ratio"] = out[name]["vg_median_s"] / plain["vg_median_s"]
+            calls[name]["vg"] = lambda loss=loss, scene=scene: jax.block_until_ready(
+                loss(scene.flow))
+        out[name] = {"substeps_used": substeps,
+                     "substeps_needed": ad.scenes.stable_substeps(scene, DT)}
+        for mode, fn in calls[name].items():
+            t0 = time.perf_counter()
+            fn()
+            out[name][f"{mode}_first_call_s"] = time.perf_counter() - t0
+    times = {name: {mode: [] for mode in calls[name]} for name in scenes}
+    b0, c0, wall = C.busy_s(), time.process_time(), 0.0
+    for _ in range(repeats):
+        for mode in calls[next(iter(scenes))]:
+            for name in scenes:
+                t0 = time.perf_counter()
+                calls[name][mode]()
+                times[name][mode].append(time.perf_counter() - t0)
+                wall += times[name][mode][-1]
+    background = max((C.busy_s() - b0 - (time.process_time() - c0)) / max(wall, 1e-9), 0.0)
+    plain = next(iter(scenes))
+    for name in scenes:
+        row = out[name]
+        row["background_cores"] = background
+        for mode, ts in times[name].items():
+            row[f"{mode}_times_s"] = ts
+            row[f"{mode}_median_s"] = statistics.median(ts)
+            row[f"{mode}_compile_s"] = max(row[f"{mode}_first_call_s"] - row[f"{mode}_median_s"],
+                                           0.0)
+            if name != plain:
+                ratios = [a / b for a, b in zip(ts, times[plain][mode], strict=True)]
+                row[f"{mode}_ratio"] = statistics.median(ratios)
+                row[f"{mode}_ratio_range"] = [min(ratios), max(ratios)]
     return out
 
 
@@ -247,7 +270,8 @@ def main():
     ap.add_argument("--shots", type=int, default=1000, help="per shape and speed")
     ap.add_argument("--t1", type=float, default=4.0)
     ap.add_argument("--vg-t1", type=float, default=1.0)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="interleaved rounds of the timings")
     ap.add_argument("--skip", default="", help="comma list of: bin, mesh, crossings")
     ap.add_argument("--quick", action="store_true",
                     help="20 leaves, 1,000 particles, 100 shots, 0.25 s")
