@@ -35,8 +35,11 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from .design import DesignResult as DesignResult
     from .design import FreeParameters as FreeParameters
     from .design import Keyframe as Keyframe
+    from .design import Land as Land
+    from .design import Orient as Orient
     from .design import Outcome as Outcome
     from .design import Path as Path
+    from .design import Velocity as Velocity
     from .design import free as free
     from .design import report as report
     from .design import solve as solve
@@ -88,8 +91,11 @@ _EXPORTS: dict[str, str] = {
     "DesignResult": "design",
     "FreeParameters": "design",
     "Keyframe": "design",
+    "Land": "design",
+    "Orient": "design",
     "Outcome": "design",
     "Path": "design",
+    "Velocity": "design",
     "free": "design",
     "report": "design",
     "solve": "design",
@@ -132,14 +138,15 @@ _EXPORTS: dict[str, str] = {
 # modules the names above live in (ad.flow, ad.sim, ...), attributes as if imported eagerly
 __all__ = [
     "RESULTS", "AbstractBody", "AbstractObstacle", "AbstractPrimitive", "AbstractRegion",
-    "AbstractTarget", "Avoid", "Bin", "BodyTrajectory", "Box", "BoxObstacle", "Capture", "Contact",
-    "Cylinder", "CylinderObstacle", "Deflected", "DesignResult", "Disk", "Flow", "FreeParameters",
-    "Ground", "Keyframe", "Leaves", "LineDoublet", "LineSource", "LineVortex", "MeshObstacle",
-    "Outcome", "Particles", "Path", "PlaneObstacle", "Point", "PointDoublet", "PointSource",
-    "Scene", "SimulationError", "Sphere", "SphereDeflected", "SphereObstacle", "SpiralVortex",
-    "Track", "Trajectory", "Uniform", "Window", "body", "design", "export", "flow", "free",
-    "geometry", "io", "leaf_template", "obstacles", "plane_image", "plot", "report", "scene",
-    "scenes", "sim", "simulate", "solve", "tracks",
+    "AbstractTarget", "Avoid", "Bin", "BodyTrajectory", "Box", "BoxObstacle", "Capture",
+    "Contact", "Cylinder", "CylinderObstacle", "Deflected", "DesignResult", "Disk", "Flow",
+    "FreeParameters", "Ground", "Keyframe", "Land", "Leaves", "LineDoublet", "LineSource",
+    "LineVortex", "MeshObstacle", "Orient", "Outcome", "Particles", "Path", "PlaneObstacle",
+    "Point", "PointDoublet", "PointSource", "Scene", "SimulationError", "Sphere",
+    "SphereDeflected", "SphereObstacle", "SpiralVortex", "Track", "Trajectory", "Uniform",
+    "Velocity", "Window", "body", "design", "export", "flow", "free", "geometry", "io",
+    "leaf_template", "obstacles", "plane_image", "plot", "report", "scene", "scenes", "sim",
+    "simulate", "solve", "tracks",
 ]
 _SUBMODULES = frozenset(__all__) - frozenset(_EXPORTS)
 

@@ -17,12 +17,12 @@ TOP_LEVEL = [
     'AbstractBody', 'AbstractObstacle', 'AbstractPrimitive', 'AbstractRegion', 'AbstractTarget',
     'Avoid', 'Bin', 'BodyTrajectory', 'Box', 'BoxObstacle', 'Capture', 'Contact', 'Cylinder',
     'CylinderObstacle', 'Deflected', 'DesignResult', 'Disk', 'Flow', 'FreeParameters', 'Ground',
-    'Keyframe', 'Leaves', 'LineDoublet', 'LineSource', 'LineVortex', 'MeshObstacle', 'Outcome',
-    'Particles', 'Path', 'PlaneObstacle', 'Point', 'PointDoublet', 'PointSource', 'RESULTS',
-    'Scene', 'SimulationError', 'Sphere', 'SphereDeflected', 'SphereObstacle', 'SpiralVortex',
-    'Track', 'Trajectory', 'Uniform', 'Window', 'body', 'design', 'export', 'flow', 'free',
-    'geometry', 'io', 'leaf_template', 'obstacles', 'plane_image', 'plot', 'report', 'scene',
-    'scenes', 'sim', 'simulate', 'solve', 'tracks',
+    'Keyframe', 'Land', 'Leaves', 'LineDoublet', 'LineSource', 'LineVortex', 'MeshObstacle',
+    'Orient', 'Outcome', 'Particles', 'Path', 'PlaneObstacle', 'Point', 'PointDoublet',
+    'PointSource', 'RESULTS', 'Scene', 'SimulationError', 'Sphere', 'SphereDeflected',
+    'SphereObstacle', 'SpiralVortex', 'Track', 'Trajectory', 'Uniform', 'Velocity', 'Window',
+    'body', 'design', 'export', 'flow', 'free', 'geometry', 'io', 'leaf_template', 'obstacles',
+    'plane_image', 'plot', 'report', 'scene', 'scenes', 'sim', 'simulate', 'solve', 'tracks',
 ]
 
 SIGNATURES = {
@@ -63,6 +63,12 @@ SIGNATURES = {
         "'Sequence[int] | None' = None, weight: 'float' = 1.0, name: 'str | "
         "None' = None)"
     ),
+    'aerodiff.Land': (
+        "(bodies: 'str', region: 'AbstractRegion', by: 'float', *, "
+        "ground_height: 'float' = 0.0, height: 'float' = 0.02, tolerance: "
+        "'float | None' = None, indices: 'Sequence[int] | None' = None, "
+        "weight: 'float' = 1.0, name: 'str | None' = None)"
+    ),
     'aerodiff.Leaves': (
         '(positions, triangles, masses, velocities=None, springs=None, '
         'rest_lengths=None, stiffness=1.0, damping=0.001, normal_drag=1.5, '
@@ -84,6 +90,12 @@ SIGNATURES = {
         "(centre: 'Parameter', strength: 'Parameter', axis: 'Parameter | None' "
         "= None, core_radius: 'Parameter' = 0.05, profile: 'str' = 'compact', "
         "window: 'Window | None' = None)"
+    ),
+    'aerodiff.Orient': (
+        "(bodies: 'str', time: 'float', normal=(0.0, 0.0, 1.0), *, flat: "
+        "'bool' = False, tolerance: 'float | None' = None, indices: "
+        "'Sequence[int] | None' = None, weight: 'float' = 1.0, name: 'str | "
+        "None' = None)"
     ),
     'aerodiff.Particles': (
         "(positions: 'ArrayLike | Sequence[Any]', velocities: 'ArrayLike | "
@@ -134,6 +146,12 @@ SIGNATURES = {
     ),
     'aerodiff.Track': "(times, values, interpolation: 'Interpolation' = 'linear')",
     'aerodiff.Uniform': "(velocity: 'Parameter', window: 'Window | None' = None)",
+    'aerodiff.Velocity': (
+        "(bodies: 'str', time: 'float', velocity=None, *, speed: 'float | "
+        "None' = None, tolerance: 'float | None' = None, indices: "
+        "'Sequence[int] | None' = None, weight: 'float' = 1.0, name: 'str | "
+        "None' = None)"
+    ),
     'aerodiff.Window': "(region: 'AbstractRegion', falloff=0.5)",
     'aerodiff.plane_image': (
         "(group: 'AbstractPrimitive', point: \"Float[ArrayLike, '3']\", normal: "

@@ -17,6 +17,9 @@ from .targets import AbstractTarget as AbstractTarget
 from .targets import Avoid as Avoid
 from .targets import Capture as Capture
 from .targets import Keyframe as Keyframe
+from .targets import Land as Land
+from .targets import Orient as Orient
 from .targets import Path as Path
+from .targets import Velocity as Velocity
 from .targets import report as report
 from .targets import residual_vector as residual_vector

@@ -3,7 +3,9 @@
 A target names a body group of the scene (``"leaves"``), optionally a subset of its bodies by
 index, and says where their centroids must be: inside a region at a time (:class:`Keyframe`),
 along a timed path (:class:`Path`), through a bin's mouth before a deadline (:class:`Capture`)
-or out of a region all the time (:class:`Avoid`). Each target maps a
+or out of a region all the time (:class:`Avoid`); or how leaves face (:class:`Orient`), how
+fast bodies move (:class:`Velocity`) and where they come to rest on the ground
+(:class:`Land`) at a time. Each target maps a
 :class:`~aerodiff.Trajectory` to
 
 - ``residuals(traj)``: a weighted residual vector for least squares, in metres, smooth and
@@ -30,10 +32,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
-from .._checks import as_float_array, is_concrete
-from .._numerics import safe_norm
-from ..geometry import AbstractRegion, Box, Cylinder, Disk
-from ..obstacles import Bin
+from .._checks import as_float_array, brief, is_concrete
+from .._numerics import safe_norm, unit
+from ..body.leaves import Leaves
+from ..geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
+from ..obstacles import AbstractObstacle, Bin
 from ..sim import Trajectory
 from ..tracks import Track, catmull_rom, interpolate
 
@@ -42,6 +45,15 @@ HINGE_WIDTH = 0.005
 
 FRONT_PENALTY = 1.0
 """Weight of the "approach from the front" term of a mouth :class:`Capture`'s gap."""
+
+ORIENT_TOLERANCE = math.radians(10.0)
+"""rad: how far an :class:`Orient` target's leaf normal may be off, unless told."""
+
+VELOCITY_TOLERANCE = 0.1
+"""m/s: how far a :class:`Velocity` target's velocity may be off, unless told."""
+
+REST_SPEED = 0.05
+"""m/s: below this speed a body counts as resting for :class:`Land`, unless told."""
 
 
 def smooth_hinge(s: Float[ArrayLike, "..."], width: float = HINGE_WIDTH) -> Float[Array, "..."]:
@@ -755,6 +767,349 @@ class Avoid(AbstractTarget):
         return ~inside
 
 
+
+def _check_vector(owner: str, name: str, value, *, nonzero: bool = False) -> Array:
+    """A (3,) vector, or an error naming ``name``."""
+    v = as_float_array(f"{owner}: {name}", value, (3,))
+    if nonzero and is_concrete(v) and not np.any(np.asarray(v)):
+        raise ValueError(f"{owner}: {name} must be a non-zero vector, got {np.asarray(v)!r}")
+    return v
+
+
+def _path_velocity(times: Array, x: Float[Array, "F B 3"], t: float) -> Float[Array, "B 3"]:
+    """The velocity (m/s) of the straight segments between frames at time ``t``: that of the
+    frame interval (t_k, t_k+1] holding ``t`` (a frame's time: the segment arriving there;
+    the first or last outside the frames). One frame: zero."""
+    if times.shape[0] == 1:
+        return jnp.zeros_like(x[0])
+    i = jnp.searchsorted(times, jnp.asarray(t, times.dtype), side="left")
+    i = jnp.clip(i, 1, times.shape[0] - 1)
+    return (x[i] - x[i - 1]) / (times[i] - times[i - 1])
+
+
+def _quaternion_z(q: Float[Array, "... 4"]) -> Float[Array, "... 3"]:
+    """The body z axis of unit quaternions (w, x, y, z): the third column of their rotation."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return jnp.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
+
+
+def _degrees_text(radians: float) -> str:
+    return f"{math.degrees(radians):.3g} deg"
+
+
+class Orient(AbstractTarget):
+    """The selected leaves face ``normal`` (or, with ``flat``, lie flat) at ``time``.
+
+    Arguments:
+        bodies: the body group's name: leaves (bodies with a surface; particles have no
+            normal, and ``validate`` refuses them).
+        time: s, in the simulated span (0, t1].
+        normal: (3,) the direction the leaf's normal should face (unit-ised; default up).
+        flat: the leaf lies flat: its normal within ``tolerance`` of ``normal`` or of
+            ``-normal`` (either side up).
+        tolerance: rad (> 0, < pi), the angle the leaf's normal may be off; None:
+            ``ORIENT_TOLERANCE`` (10 degrees).
+        indices: the selected bodies of the group, None for all.
+        weight: factor on the residuals.
+        name: what the target is, heading its label; None for none.
+
+    A leaf's normal is the z axis of its saved orientation, which
+    :meth:`~aerodiff.Leaves.orientations` sets to the area-weighted mean of its triangles'
+    normals (the sum of their edges' cross products, unit-ised) from the vertex positions of
+    each frame; between frames the two frames' normals are interpolated linearly and
+    unit-ised. The angle to ``normal`` is ``atan2(|n x d|, n . d)`` (with ``flat``,
+    ``|n . d|``): finite derivatives at 0 and pi, where an arccos has none.
+
+    Residuals (B,), rad: ``weight * goal_hinge(angle - tolerance)`` (the hinge's width
+    ``HINGE_WIDTH`` read as 0.005 rad). Met: ``angle <= tolerance``. Only exact gradients
+    see it: a shadow-gradient solve carries derivatives of the centroids alone.
+    """
+
+    bodies: str = eqx.field(static=True)
+    time: float = eqx.field(static=True)
+    normal: Float[Array, "3"]
+    flat: bool = eqx.field(static=True)
+    tolerance: float = eqx.field(static=True)
+    indices: tuple[int, ...] | None = eqx.field(static=True)
+    weight: float = eqx.field(static=True)
+    name: str | None = eqx.field(static=True)
+
+    def __init__(self, bodies: str, time: float, normal=(0.0, 0.0, 1.0), *, flat: bool = False,
+                 tolerance: float | None = None, indices: Sequence[int] | None = None,
+                 weight: float = 1.0, name: str | None = None):
+        self.bodies, self.indices, self.weight, self.name = _check_common(
+            "Orient", bodies, indices, weight, name)
+        owner = f"Orient({bodies})"
+        self.time = _check_number(owner, "time", time)
+        self.normal = unit(_check_vector(owner, "normal", normal, nonzero=True))
+        if not isinstance(flat, bool):
+            raise TypeError(f"{owner}: flat must be True or False, got {flat!r}")
+        self.flat = flat
+        self.tolerance = _check_number(owner, "tolerance", ORIENT_TOLERANCE if tolerance is None
+                                       else tolerance, positive=True)
+        if self.tolerance >= math.pi:
+            raise ValueError(f"{owner}: tolerance must be less than pi rad (it is an angle "
+                             f"in radians), got {tolerance!r}")
+
+    def _kind_label(self) -> str:
+        if self.flat:
+            what = "flat"
+        else:
+            what = f"normal {brief(self.normal)}" if is_concrete(self.normal) else "normal"
+        return (f"Orient({self._group_text()}, {what} within {_degrees_text(self.tolerance)}, "
+                f"t={_time_text(self.time)})")
+
+    def validate(self, scene, t1: float) -> None:
+        super().validate(scene, t1)
+        self._span_error("time", self.time, t1)
+        group = scene.bodies[self.bodies]
+        if not isinstance(group, Leaves):
+            raise ValueError(
+                f"{self.label}: bodies = {self.bodies!r} are {type(group).__name__}, which have "
+                "no surface and so no normal; Orient needs leaves"
+            )
+
+    def angles(self, traj: Trajectory) -> Float[Array, " B"]:
+        """Per selected leaf, the angle (rad) of its normal at ``time`` to ``normal`` (with
+        ``flat``, to the nearer of +-``normal``)."""
+        q = traj[self.bodies].orientations
+        if q is None:
+            raise ValueError(f"{self.label}: the trajectory of {self.bodies!r} has no "
+                             "orientations (particles have no normal); Orient needs leaves")
+        if self.indices is not None:
+            q = q[:, np.asarray(self.indices)]
+        n = unit(interpolate(traj.times, _quaternion_z(q), self.time))  # (B, 3)
+        d = jnp.broadcast_to(self.normal.astype(n.dtype), n.shape)
+        cos = jnp.sum(n * d, -1)
+        sin = safe_norm(jnp.cross(n, d))
+        cos = jnp.abs(cos) if self.flat else cos
+        # a normal that vanished between two opposite frames faces nowhere: the worst angle
+        cos = jnp.where((sin == 0) & (cos == 0), -1.0, cos)
+        return jnp.arctan2(sin, cos)
+
+    def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
+        return self.weight * goal_hinge(self.angles(traj) - self.tolerance)
+
+    def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        return self.angles(traj) <= self.tolerance
+
+
+class Velocity(AbstractTarget):
+    """The selected bodies move with ``velocity``, or no faster than ``speed``, at ``time``
+    (arrive slowly).
+
+    Arguments:
+        bodies: the body group's name.
+        time: s, in the simulated span (0, t1].
+        velocity: (3,) m/s, the velocity to have; or None, with ``speed``.
+        speed: m/s (> 0), the most speed to have ("arrive slowly"); or None, with
+            ``velocity``. Exactly one of the two.
+        tolerance: m/s (> 0), how far from ``velocity`` the velocity may be; only with
+            ``velocity`` (None: ``VELOCITY_TOLERANCE``, 0.1 m/s).
+        indices: the selected bodies of the group, None for all.
+        weight: factor on the residuals.
+        name: what the target is, heading its label; None for none.
+
+    A body's velocity is that of its centroid's path between saved frames: the mean over the
+    frame interval (t_k, t_k+1] that holds ``time`` (its end included), not the mass points'
+    instantaneous velocities, so that shadow gradients (which carry the centroids') see it;
+    save frames often enough for the mean to be the speed at ``time``.
+
+    Residuals (B,), m/s: ``weight * goal_hinge(|v - velocity| - tolerance)``, or
+    ``weight * goal_hinge(|v| - speed)``. Met: ``|v - velocity| <= tolerance``, or
+    ``|v| <= speed``.
+    """
+
+    bodies: str = eqx.field(static=True)
+    time: float = eqx.field(static=True)
+    velocity: Float[Array, "3"] | None
+    speed: float | None = eqx.field(static=True)
+    tolerance: float | None = eqx.field(static=True)
+    indices: tuple[int, ...] | None = eqx.field(static=True)
+    weight: float = eqx.field(static=True)
+    name: str | None = eqx.field(static=True)
+
+    def __init__(self, bodies: str, time: float, velocity=None, *, speed: float | None = None,
+                 tolerance: float | None = None, indices: Sequence[int] | None = None,
+                 weight: float = 1.0, name: str | None = None):
+        self.bodies, self.indices, self.weight, self.name = _check_common(
+            "Velocity", bodies, indices, weight, name)
+        owner = f"Velocity({bodies})"
+        self.time = _check_number(owner, "time", time)
+        if (velocity is None) == (speed is None):
+            raise ValueError(f"{owner}: give exactly one of velocity (an [x, y, z] vector, "
+                             "m/s) and speed (the most speed, m/s)")
+        if velocity is None:
+            if tolerance is not None:
+                raise ValueError(f"{owner}: tolerance is for a velocity; with speed the speed "
+                                 "itself is the bound")
+            self.velocity, self.tolerance = None, None
+            self.speed = _check_number(owner, "speed", speed, positive=True)
+        else:
+            self.velocity = _check_vector(owner, "velocity", velocity)
+            self.speed = None
+            self.tolerance = _check_number(owner, "tolerance", VELOCITY_TOLERANCE
+                                           if tolerance is None else tolerance, positive=True)
+
+    def _kind_label(self) -> str:
+        at = f"t={_time_text(self.time)}"
+        if self.velocity is None:
+            return f"Velocity({self._group_text()}, |v| <= {self.speed:g} m/s, {at})"
+        v = brief(self.velocity) if is_concrete(self.velocity) else "traced"
+        return f"Velocity({self._group_text()}, v = {v} +- {self.tolerance:g} m/s, {at})"
+
+    def validate(self, scene, t1: float) -> None:
+        super().validate(scene, t1)
+        self._span_error("time", self.time, t1)
+
+    def excess(self, traj: Trajectory) -> Float[Array, " B"]:
+        """Per selected body, m/s: ``|v - velocity| - tolerance`` or ``|v| - speed`` at
+        ``time`` (<= 0: met)."""
+        v = _path_velocity(traj.times, self._centroids(traj), self.time)
+        if self.velocity is None:
+            assert self.speed is not None
+            return safe_norm(v) - self.speed
+        assert self.tolerance is not None
+        return safe_norm(v - self.velocity.astype(v.dtype)[None]) - self.tolerance
+
+    def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
+        return self.weight * goal_hinge(self.excess(traj))
+
+    def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        return self.excess(traj) <= 0.0
+
+
+def _footprint(region) -> tuple[Array, Array] | tuple[Array, Array, None]:
+    """A region seen from above: (lo, hi) xy corners of a Box's rectangle, or (centre xy,
+    radius, None) of a round region's circle."""
+    if isinstance(region, Box):
+        return region.lo[:2], region.hi[:2]
+    if isinstance(region, Cylinder):
+        return (region.centre + 0.5 * region.axis)[:2], region.radius, None
+    if isinstance(region, Point):
+        return region.centre[:2], region.tolerance, None
+    assert isinstance(region, Sphere | Disk)
+    return region.centre[:2], region.radius, None
+
+
+def _footprint_distance(region, x: Float[Array, "B 3"]) -> Float[Array, " B"]:
+    """Signed horizontal distance (m) of points to a region's footprint (< 0 inside)."""
+    shape = _footprint(region)
+    xy = x[:, :2]
+    if len(shape) == 2:
+        lo, hi = shape
+        q = jnp.abs(xy - (0.5 * (lo + hi))[None]) - (0.5 * (hi - lo))[None]
+        return safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, -1), 0.0)
+    centre, radius, _ = shape
+    return safe_norm(xy - centre[None]) - radius
+
+
+class Land(AbstractTarget):
+    """The selected bodies have landed inside ``region`` by ``by``, and rest there.
+
+    Arguments:
+        bodies: the body group's name.
+        region: where to land, seen from above: a Box (the rectangle of its lo and hi in x
+            and y; its heights do not matter), an upright Cylinder (axis along z), a
+            horizontal Disk (normal along z), a Sphere or a Point (the circle of its radius,
+            or tolerance, around its centre).
+        by: s, in the simulated span (0, t1]: the time at which the bodies are looked at.
+        ground_height: z of the ground in m (default 0, the default Ground's); ``validate``
+            refuses one that differs from the scene's ground, and a scene file without the
+            key takes the scene's.
+        height: m (> 0), how far above the ground a centroid may be and count as on it.
+        tolerance: m/s (> 0), the speed below which a body counts as resting; None:
+            ``REST_SPEED`` (0.05 m/s).
+        indices: the selected bodies of the group, None for all.
+        weight: factor on the residuals.
+        name: what the target is, heading its label; None for none.
+
+    Met at ``by``: the centroid's (x, y) inside the region's footprint, its height above
+    the ground at most ``height`` (below it counts too: contact lets a body sink a little)
+    and its speed at most ``tolerance`` (the speed of the centroid's path over the frame
+    interval holding ``by``, as :class:`Velocity` has it).
+
+    Residuals (3 * B), per body, in m, m and m/s: ``weight * goal_hinge(footprint distance)``,
+    ``weight * goal_hinge(z - ground_height - height)`` and
+    ``weight * goal_hinge(|v| - tolerance)``, laid out [footprint (B), height (B), speed (B)].
+    """
+
+    bodies: str = eqx.field(static=True)
+    region: AbstractRegion
+    by: float = eqx.field(static=True)
+    ground_height: float = eqx.field(static=True)
+    height: float = eqx.field(static=True)
+    tolerance: float = eqx.field(static=True)
+    indices: tuple[int, ...] | None = eqx.field(static=True)
+    weight: float = eqx.field(static=True)
+    name: str | None = eqx.field(static=True)
+
+    def __init__(self, bodies: str, region: AbstractRegion, by: float, *,
+                 ground_height: float = 0.0, height: float = 0.02,
+                 tolerance: float | None = None,
+                 indices: Sequence[int] | None = None, weight: float = 1.0,
+                 name: str | None = None):
+        self.bodies, self.indices, self.weight, self.name = _check_common(
+            "Land", bodies, indices, weight, name)
+        owner = f"Land({bodies})"
+        region = _check_region("Land", bodies, region)
+        if isinstance(region, AbstractObstacle) or \
+                not isinstance(region, Box | Cylinder | Disk | Sphere | Point):
+            raise TypeError(f"{owner}: region must be a Box, Cylinder, Disk, Sphere or Point "
+                            f"(where to land, seen from above), got {type(region).__name__}")
+        self.region = region
+        self._check_upright(owner)
+        self.by = _check_number(owner, "by", by)
+        self.ground_height = _check_number(owner, "ground_height", ground_height)
+        self.height = _check_number(owner, "height", height, positive=True)
+        self.tolerance = _check_number(owner, "tolerance", REST_SPEED if tolerance is None
+                                       else tolerance, positive=True)
+
+    def _check_upright(self, owner: str) -> None:
+        region = self.region
+        if isinstance(region, Cylinder | Disk) and is_concrete(region):
+            v = np.asarray(region.axis if isinstance(region, Cylinder) else region.normal)
+            if np.hypot(v[0], v[1]) > 1e-6 * np.linalg.norm(v):
+                what = "axis" if isinstance(region, Cylinder) else "normal"
+                raise ValueError(f"{owner}: region {type(region).__name__} must have its "
+                                 f"{what} along z (a footprint seen from above), got {v!r}")
+        if isinstance(region, Box) and is_concrete(region):
+            size = np.asarray(region.hi) - np.asarray(region.lo)
+            flat = [axis for axis, s in zip("xy", size[:2], strict=True) if s <= 0]
+            if flat:
+                raise ValueError(f"{owner}: region Box has zero size along {', '.join(flat)}, "
+                                 "so its footprint holds no body")
+
+    def _kind_label(self) -> str:
+        return (f"Land({self._group_text()}, {_region_name(self.region)}, "
+                f"by={_time_text(self.by)}, |v| <= {self.tolerance:g} m/s)")
+
+    def validate(self, scene, t1: float) -> None:
+        super().validate(scene, t1)
+        self._span_error("by", self.by, t1)
+        ground = scene.ground
+        if ground is not None and is_concrete(ground.height) and \
+                abs(float(ground.height) - self.ground_height) > 1e-6:
+            raise ValueError(f"{self.label}: ground_height = {self.ground_height:g} m, but the "
+                             f"scene's ground is at z = {float(ground.height):g} m; pass "
+                             f"ground_height={float(ground.height):g}")
+
+    def gaps(self, traj: Trajectory) -> Float[Array, "3 B"]:
+        """Per selected body at ``by``: (footprint distance m, height above ``height`` m,
+        speed above ``tolerance`` m/s); all <= 0: met."""
+        c = self._centroids(traj)
+        x = interpolate(traj.times, c, self.by)
+        v = _path_velocity(traj.times, c, self.by)
+        return jnp.stack([_footprint_distance(self.region, x),
+                          x[:, 2] - self.ground_height - self.height,
+                          safe_norm(v) - self.tolerance])
+
+    def residuals(self, traj: Trajectory) -> Float[Array, " R"]:
+        return self.weight * goal_hinge(self.gaps(traj)).ravel()
+
+    def met(self, traj: Trajectory) -> Bool[Array, " B"]:
+        return jnp.all(self.gaps(traj) <= 0.0, axis=0)
+
 def residual_vector(targets: Sequence[AbstractTarget], traj: Trajectory) -> Float[Array, " R"]:
     """All targets' weighted residuals, concatenated in order (m)."""
     targets = _check_targets(targets)
@@ -787,15 +1142,16 @@ def _met_all(targets, traj):
 
 def _check_targets(targets) -> list[AbstractTarget]:
     if isinstance(targets, Trajectory):
-        raise TypeError("targets must be targets (Keyframe, Path, Capture, Avoid), got a "
-                        "Trajectory: the targets come first, report(targets, traj)")
+        raise TypeError("targets must be targets (Keyframe, Path, Capture, Avoid, Orient, "
+                        "Velocity, Land), got a Trajectory: the targets come first, "
+                        "report(targets, traj)")
     if isinstance(targets, AbstractTarget):
         targets = [targets]
     targets = list(targets)
     for k, t in enumerate(targets):
         if not isinstance(t, AbstractTarget):
             raise TypeError(
-                f"targets[{k}] must be a target (Keyframe, Path, Capture, Avoid), "
-                f"got {type(t).__name__}"
+                f"targets[{k}] must be a target (Keyframe, Path, Capture, Avoid, Orient, "
+                f"Velocity, Land), got {type(t).__name__}"
             )
     return targets

@@ -10,13 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._numerics import perpendicular_frame
-from ..design import AbstractTarget, Avoid, Capture, Keyframe, Path
+from ..design import AbstractTarget, Avoid, Capture, Keyframe, Land, Orient, Path, Velocity
 from ..geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
 from ..obstacles import AbstractObstacle
 from ._axes import PROJECTIONS, axes_for, check_projection
 
 _TARGET_COLOURS = {"Keyframe": "tab:green", "Capture": "tab:purple", "Avoid": "tab:red",
-                   "Path": "tab:blue"}
+                   "Path": "tab:blue", "Land": "tab:brown"}
 OBSTACLE_COLOUR = "0.35"
 # grid points per side of an obstacle's cross-section (its signed distance's zero contour)
 _SECTION_GRID = 160
@@ -30,14 +30,16 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
         items: a region (:class:`~aerodiff.Box`, :class:`~aerodiff.Sphere`,
             :class:`~aerodiff.Point`, :class:`~aerodiff.Disk`, :class:`~aerodiff.Cylinder`),
             a target (:class:`~aerodiff.Keyframe`, :class:`~aerodiff.Capture`,
-            :class:`~aerodiff.Avoid`: its region; :class:`~aerodiff.Path`: a polyline or the
-            spline through its key points, marked with their times, each in a circle of the
-            path's tolerance), an obstacle (:class:`~aerodiff.Bin`, ...), a sequence of
+            :class:`~aerodiff.Avoid`, :class:`~aerodiff.Land`: its region;
+            :class:`~aerodiff.Path`: a polyline or the spline through its key points, marked
+            with their times, each in a circle of the path's tolerance;
+            :class:`~aerodiff.Orient` and :class:`~aerodiff.Velocity`, which have no place,
+            draw nothing), an obstacle (:class:`~aerodiff.Bin`, ...), a sequence of
             these, or a dict of named ones (``scene.obstacles``).
         ax: the Axes (3D for ``projection="3d"``); default a new figure.
         projection: as for :func:`trajectories`.
         color: one colour for all; default by kind (keyframes green, captures purple,
-            avoided regions a light red, paths blue).
+            avoided regions a light red, paths blue, landing regions brown).
         alpha: fill opacity of the regions (an avoided region's is a third of it).
         labels: write each target's name (or its kind, and a Keyframe's time) beside it.
 
@@ -86,7 +88,9 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
             _draw_path(ax, item, projection, f"region:{i}:Path",
                        color or _TARGET_COLOURS["Path"], labels)
             continue
-        if isinstance(item, Keyframe | Capture | Avoid):
+        if isinstance(item, Orient | Velocity):
+            continue  # a leaf's facing or a body's speed at a time: no place to draw
+        if isinstance(item, Keyframe | Capture | Avoid | Land):
             region, kind = item.region, type(item).__name__
             text = _target_text(item)
         elif isinstance(item, AbstractRegion):
@@ -118,8 +122,10 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
 
 
 def _target_text(item) -> str:
-    """A target's name in the picture; a Keyframe's with its time."""
+    """A target's name in the picture; a Keyframe's with its time, a Land's with its own."""
     name = item.name or type(item).__name__.lower()
+    if isinstance(item, Land):
+        return f"{name} by t = {item.by:g} s"
     return f"{name} at t = {item.time:g} s" if isinstance(item, Keyframe) else name
 
 

@@ -565,3 +565,234 @@ def test_a_target_s_name_heads_its_label_and_is_checked():
     for bad in ("", "  ", 3):
         with pytest.raises(TypeError, match=r"Keyframe\(leaves\): name must be a non-empty str"):
             ad.Keyframe("leaves", 1.0, MOUTH, name=bad)
+
+
+# --- Orient, Velocity, Land ----------------------------------------------------------------------
+def _rot_x(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+_VERTS, _TRIS = ad.leaf_template()
+_LEAVES = ad.Leaves(np.asarray(_VERTS)[None], _TRIS, np.full((1, 7), 1e-4))
+
+
+def leaf_positions(angles):
+    """Template leaves (F, L, 7, 3), leaf l of frame f turned by angles[f][l] about x: its
+    normal (0, -sin a, cos a)."""
+    v = np.asarray(_VERTS, float)
+    return np.stack([[v @ _rot_x(a).T for a in row] for row in angles])
+
+
+def leaf_traj(times, pos):
+    """A hand-made leaf trajectory from vertex positions (F, L, V, 3): centroids the vertices'
+    mean, orientations as a simulation saves them."""
+    pos = jnp.asarray(pos, dtype=jnp.result_type(float))
+    return quat_traj(times, jnp.mean(pos, -2), _orientations(pos), pos)
+
+
+_orientations = jax.jit(lambda pos: _LEAVES.orientations(pos))
+
+
+def quat_traj(times, centroids, q, pos=None):
+    """A hand-made leaf trajectory from centroids (F, L, 3) and orientations (F, L, 4) (the
+    variables of the gradient checks: the saved quaternions' own derivatives cost seconds
+    to compile)."""
+    c = jnp.asarray(centroids, dtype=jnp.result_type(float))
+    pos = c[:, :, None, :] if pos is None else pos
+    bt = BodyTrajectory(positions=pos, velocities=jnp.zeros_like(pos), centroids=c,
+                        orientations=jnp.asarray(q, c.dtype))
+    t = jnp.asarray(times, dtype=c.dtype)
+    return Trajectory(t, {"leaves": bt}, jnp.ones(t.shape, bool), RESULTS.successful)
+
+
+def turned(angles):
+    """Unit quaternions (F, L, 4) of turns by ``angles`` (F, L) about x."""
+    a = np.asarray(angles, float) / 2
+    return np.stack([np.cos(a), np.sin(a), 0 * a, 0 * a], -1)
+
+
+def test_orient_angle_of_the_leaf_normal():
+    tol = 0.2
+    angles = [[0.0, 0.5, math.pi, math.pi - 0.3, math.pi / 2],
+              [0.0, 0.5, math.pi, math.pi - 0.3, math.pi / 2 + 1.0]]
+    tr = leaf_traj([0.0, 1.0], leaf_positions(angles))
+    up = ad.Orient("leaves", 0.5, tolerance=tol)
+    expected = np.array([0.0, 0.5, math.pi, math.pi - 0.3, math.pi / 2 + 0.5])  # at t = 0.5
+    np.testing.assert_allclose(res(up, tr), goal(expected - tol), atol=2e-6)
+    np.testing.assert_array_equal(met(up, tr), [True, False, False, False, False])
+    flat = ad.Orient("leaves", 0.5, flat=True, tolerance=0.35)  # either side up
+    flat_angles = np.array([0, 0.5, 0, 0.3, math.pi / 2 - 0.5])
+    np.testing.assert_allclose(res(flat, tr), goal(flat_angles - 0.35), atol=2e-6)
+    np.testing.assert_array_equal(met(flat, tr), [True, False, True, True, False])
+    # a leaf on its edge faces -y (turned by pi/2 about x)
+    side = ad.Orient("leaves", 0.5, normal=[0.0, -2.0, 0.0], indices=[4], tolerance=tol)
+    np.testing.assert_allclose(res(side, tr), goal(0.5 - tol), atol=2e-6)
+    assert side.label == "Orient(leaves[4], normal [0, -1, 0] within 11.5 deg, t=0.5 s)"
+    assert flat.label == "Orient(leaves, flat within 20.1 deg, t=0.5 s)"
+
+
+def test_velocity_of_the_centroid_path():
+    times = np.array([0.0, 1.0, 2.0])
+    # body b moves at speeds[b] along x over (0, 1] and at 0.1 m/s along y over (1, 2]
+    speeds = np.array([0.3, 1.0, 0.55])
+    x1 = np.stack([speeds, np.zeros(3), np.ones(3)], -1)
+    c = np.stack([np.zeros((3, 3)) + [0, 0, 1.0], x1, x1 + [0.0, 0.1, 0.0]])
+    tr = traj(times, c)
+    slow = ad.Velocity("leaves", 1.0, speed=0.5)  # a frame's time: the segment arriving
+    np.testing.assert_allclose(res(slow, tr), goal(speeds - 0.5), atol=1e-6)
+    np.testing.assert_array_equal(met(slow, tr), [True, False, False])
+    assert slow.label == "Velocity(leaves, |v| <= 0.5 m/s, t=1.0 s)"
+    later = ad.Velocity("leaves", 1.5, speed=0.05)
+    np.testing.assert_allclose(res(later, tr), goal(np.full(3, 0.05)), atol=1e-6)
+    aim = ad.Velocity("leaves", 0.4, [1.0, 0.0, 0.0], tolerance=0.2, weight=2.0)
+    np.testing.assert_allclose(res(aim, tr), 2.0 * goal(np.abs(speeds - 1.0) - 0.2), atol=1e-6)
+    np.testing.assert_array_equal(met(aim, tr), [False, True, False])
+    assert ad.Velocity("leaves", 1.0, [1.0, 0.0, 0.0]).tolerance == 0.1
+
+
+def test_land_in_the_footprint_on_the_ground_and_resting():
+    pad = ad.Box([0.0, 0.0, 5.0], [1.0, 1.0, 6.0])  # its heights do not matter
+    times = np.array([0.0, 1.0, 2.0])
+    end = np.array([[0.5, 0.5, 0.01],  # resting in the pad
+                    [0.5, 0.5, 0.0],  # on the ground, still sliding at 0.2 m/s
+                    [1.3, 0.5, 0.0],  # resting, 0.3 m beside the pad
+                    [0.5, 0.5, 0.4]])  # hovering 0.4 m up
+    before = end.copy()
+    before[1, 0] -= 0.2
+    c = np.stack([end + [0.0, 0.0, 1.0], before, end])
+    land = ad.Land("leaves", pad, by=2.0)
+    gaps = np.array([[-0.5, -0.5, 0.3, -0.5],
+                     [0.01 - 0.02, -0.02, -0.02, 0.4 - 0.02],
+                     [-0.05, 0.2 - 0.05, -0.05, -0.05]])
+    np.testing.assert_allclose(res(land, traj(times, c)), goal(gaps).ravel(), atol=1e-6)
+    np.testing.assert_array_equal(met(land, traj(times, c)), [True, False, False, False])
+    assert land.label == "Land(leaves, Box, by=2.0 s, |v| <= 0.05 m/s)"
+    assert report([land], traj(times, c))[0]["met"] == 1
+    # a round pad on a raised ground: the circle seen from above
+    ring = ad.Land("leaves", ad.Cylinder([0.2, 0.5, 0.0], [0.0, 0.0, 1.0], 0.5), by=2.0,
+                   ground_height=0.3, height=0.1)
+    raised = c + np.array([0.0, 0.0, 0.3])
+    np.testing.assert_allclose(res(ring, traj(times, raised))[:4],
+                               goal([-0.2, -0.2, 0.6, -0.2]), atol=1e-6)
+
+
+def test_new_targets_have_finite_gradients_at_their_corners():
+    # angle 0 and pi (up and down), a body at rest at the footprint's centre
+    c = np.zeros((2, 2, 3))
+    q = turned([[0.0, math.pi], [0.0, math.pi]])
+    pad = ad.Disk([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.5)
+    targets = [ad.Orient("leaves", 1.0, tolerance=1e-3),
+               ad.Orient("leaves", 1.0, flat=True, tolerance=1e-3),
+               ad.Velocity("leaves", 1.0, [0.0, 0, 0], tolerance=1e-3),
+               ad.Land("leaves", pad, by=1.0, tolerance=1e-3)]
+
+    @jax.jit
+    def grads(c, q):
+        return jax.grad(lambda c, q: sum(jnp.sum(t.residuals(quat_traj([0.0, 1.0], c, q)) ** 2)
+                                         for t in targets), (0, 1))(c, q)
+
+    g = grads(jnp.asarray(c, jnp.float32), jnp.asarray(q, jnp.float32))
+    assert all(np.all(np.isfinite(x)) for x in g)
+
+
+def test_new_targets_gradient_matches_finite_differences(x64):
+    rng = np.random.default_rng(5)  # (jax.random would compile its float64 kernels: 2 s)
+    times = np.array([0.0, 0.5, 1.0])
+    c = np.array([[[0.3, 0.0, 0.5], [0.1, 0.1, 0.4]], [[0.32, 0.05, 0.2], [0.2, 0.1, 0.1]],
+                  [[0.35, 0.1, 0.08], [0.22, 0.2, 0.05]]])
+    c = c + 0.01 * rng.normal(size=c.shape)
+    q = turned([[0.2, 2.5], [0.6, 2.9], [0.9, 2.7]])
+    q = q + 0.05 * rng.normal(size=q.shape)
+    x = jnp.asarray(np.concatenate([c.ravel(), q.ravel()]))
+    # (a Land's speed term is a Velocity's speed residual)
+    targets = [ad.Orient("leaves", 0.8, normal=[0.0, 0.3, 1.0], flat=True, tolerance=0.1),
+               ad.Velocity("leaves", 0.7, [0.3, 0, -0.1]),
+               ad.Land("leaves", ad.Sphere([0.0, 0.0, 0.0], 0.2), by=1.0)]
+
+    def loss(x):
+        tr = quat_traj(times, x[:c.size].reshape(c.shape), x[c.size:].reshape(q.shape))
+        return sum(jnp.sum(t.residuals(tr) ** 2) for t in targets)
+
+    value_and_grad = jax.jit(jax.value_and_grad(loss))  # one compile for both
+    g = np.asarray(value_and_grad(x)[1])
+    eps, flat = 1e-6, np.asarray(x)
+    g_fd = np.zeros_like(flat)
+    for i in range(flat.size):
+        e = np.zeros_like(flat)
+        e[i] = eps
+        g_fd[i] = (value_and_grad(jnp.asarray(flat + e))[0]
+                   - value_and_grad(jnp.asarray(flat - e))[0]) / (2 * eps)
+    assert np.sum(np.abs(g_fd[:c.size]) > 1e-3) >= 6 and np.sum(np.abs(g_fd[c.size:]) > 1e-3) >= 6
+    assert np.max(np.abs(g - g_fd)) / np.max(np.abs(g_fd)) < 1e-6
+
+
+def test_new_targets_validate(scene):
+    leaves = ad.Scene(ad.Flow(wind=ad.Uniform([1.0, 0.0, 0.0])), {"leaves": _LEAVES},
+                      ground=ad.Ground(height=0.2))
+    pad = ad.Box([0.0, 0.0, 0.0], [1.0, 1.0, 0.0])  # flat: a footprint is enough
+    for t in (ad.Orient("leaves", 2.0), ad.Velocity("leaves", 1.0, speed=0.3),
+              ad.Land("leaves", pad, 2.0, ground_height=0.2)):
+        t.validate(leaves, 2.0)
+    refused = [
+        (ad.Orient("leaves", 1.0), scene, r"Orient\(leaves, normal.*are Particles.*no normal"),
+        (ad.Orient("leaves", 2.5), leaves, r"time = 2.5 s is outside"),
+        (ad.Velocity("leaves", 0.0, speed=1.0), leaves, r"Velocity\(leaves.*time = 0.0 s"),
+        (ad.Land("leaves", pad, 3.0, ground_height=0.2), leaves, r"by = 3.0 s is outside"),
+        (ad.Land("leaves", pad, 1.0), leaves,
+         r"Land\(leaves.*ground_height = 0 m, but the scene's ground is at z = 0.2 m"),
+    ]
+    for target, where, match in refused:
+        with pytest.raises(ValueError, match=match):
+            target.validate(where, 2.0)
+    with pytest.raises(ValueError, match=r"Orient\(leaves.*has no orientations"):
+        ad.Orient("leaves", 1.0).residuals(traj([0.0, 1.0], np.zeros((2, 1, 3))))
+
+
+@pytest.mark.parametrize(("make", "error", "match"), [
+    (lambda: ad.Orient("leaves", 1.0, [0.0, 0.0, 0.0]), ValueError,
+     r"Orient\(leaves\): normal must be a non-zero vector"),
+    (lambda: ad.Orient("leaves", 1.0, [0.0, 1.0]), ValueError, r"normal must have shape"),
+    (lambda: ad.Orient("leaves", 1.0, tolerance=0.0), ValueError, r"tolerance must be positive"),
+    (lambda: ad.Orient("leaves", 1.0, tolerance=4.0), ValueError, r"less than pi rad"),
+    (lambda: ad.Orient("leaves", 1.0, flat=1),  # pyright: ignore[reportArgumentType]
+     TypeError, r"flat must be True or False"),
+    (lambda: ad.Orient("leaves", "now"),  # pyright: ignore[reportArgumentType]
+     TypeError, r"Orient\(leaves\): time must be a number"),
+    (lambda: ad.Velocity("leaves", 1.0), ValueError, r"exactly one of velocity.*and speed"),
+    (lambda: ad.Velocity("leaves", 1.0, [1.0, 0, 0], speed=1.0), ValueError, r"exactly one"),
+    (lambda: ad.Velocity("leaves", 1.0, speed=0.5, tolerance=0.1), ValueError,
+     r"tolerance is for a velocity"),
+    (lambda: ad.Velocity("leaves", 1.0, speed=0.0), ValueError, r"speed must be positive"),
+    (lambda: ad.Velocity("leaves", 1.0, [1.0, 0.0]), ValueError, r"velocity must have shape"),
+    (lambda: ad.Land("leaves", ad.Bin([0.0, 0, 0], 0.3, 0.5), 1.0), TypeError,
+     r"Land\(leaves\): region must be a Box, Cylinder, Disk, Sphere or Point"),
+    (lambda: ad.Land("leaves", ad.Cylinder([0.0, 0, 0], [1.0, 0, 0], 0.3), 1.0), ValueError,
+     r"region Cylinder must have its axis along z"),
+    (lambda: ad.Land("leaves", ad.Disk([0.0, 0, 0], [0, 1.0, 1.0], 0.3), 1.0), ValueError,
+     r"region Disk must have its normal along z"),
+    (lambda: ad.Land("leaves", ad.Box([0.0, 0, 0], [1.0, 0, 1]), 1.0), ValueError,
+     r"zero size along y"),
+    (lambda: ad.Land("leaves", MOUTH, 1.0, height=0.0), ValueError, r"height must be positive"),
+    (lambda: ad.Land("leaves", MOUTH, 1.0, tolerance=-1.0), ValueError,
+     r"tolerance must be positive"),
+    (lambda: ad.Land("leaves", MOUTH, 1.0, ground_height=None),  # pyright: ignore[reportArgumentType]
+     TypeError, r"ground_height must be a number"),
+])
+def test_new_targets_refuse(make, error, match):
+    with pytest.raises(error, match=match):
+        make()
+
+
+def test_new_targets_draw():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    land = ad.Land("leaves", ad.Box([0.0, 0.0, 0.0], [1.0, 1.0, 0.0]), 2.0, name="pad")
+    fig, ax = plt.subplots()
+    ad.plot.regions([ad.Orient("leaves", 1.0), ad.Velocity("leaves", 1.0, speed=0.1), land], ax)
+    gids = {a.get_gid() for a in ax.get_children()}
+    assert "region:2:Land" in gids and not any(str(g).startswith("region:0") for g in gids)
+    plt.close(fig)
