@@ -420,12 +420,18 @@ def _target(at: Where, table, scene: Scene, t1: float) -> AbstractTarget:
             kwargs[key] = read_numbers(at, key, v, "a list of P [x, y, z] points")
         elif key == "times":
             kwargs[key] = read_numbers(at, key, v, "a list of P times in s")
+        elif key == "normal":
+            kwargs[key] = read_numbers(at, key, v, "an [x, y, z] direction")
+        elif key == "velocity":
+            kwargs[key] = read_numbers(at, key, v, "an [x, y, z] velocity in m/s")
         elif isinstance(default, bool):
             kwargs[key] = read_boolean(at, key, v)
         elif isinstance(default, str):
             kwargs[key] = read_string(at, key, v)
         else:  # time, by, weight, tolerance, margin, softness, ...
             kwargs[key] = read_number(at, key, v)
+    if kind == "land" and "ground_height" not in kwargs and scene.ground is not None:
+        kwargs["ground_height"] = float(scene.ground.height)  # landing on the scene's ground
     try:
         target = cls(**kwargs)
         target.validate(scene, t1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import inspect
 
 from ..body import BODY_KINDS as BODY_KINDS
-from ..design import Avoid, Capture, Keyframe
+from ..design import Avoid, Capture, Keyframe, Land, Orient, Velocity
 from ..design import Path as PathTarget
 from ..flow.primitives import (
     LineDoublet,
@@ -24,7 +24,8 @@ FLOW_KINDS = {cls.__name__: cls for cls in (Uniform, LineSource, LineVortex, Spi
                                             LineDoublet, PointSource, PointDoublet)}
 REGION_KINDS = {"point": Point, "sphere": Sphere, "box": Box, "cylinder": Cylinder,
                 "disk": Disk}
-TARGET_KINDS = {"keyframe": Keyframe, "path": PathTarget, "capture": Capture, "avoid": Avoid}
+TARGET_KINDS = {"keyframe": Keyframe, "path": PathTarget, "capture": Capture, "avoid": Avoid,
+                "orient": Orient, "velocity": Velocity, "land": Land}
 # the top-level keys and tables of a scene file
 TOP_LEVEL = ("description", "gravity", "flow", "bodies", "ground", "obstacles", "targets",
              "free", "solve", "holdout")

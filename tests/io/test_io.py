@@ -585,3 +585,30 @@ def test_built_in_problem_saves_and_loads_back(tmp_path, name, size):
     solved = eqx.tree_at(lambda s: s.flow.groups[group].strength, p.scene, jnp.array([-9.0]))
     again = io.load(io.save(io.with_solution(p, solved), tmp_path / "solved.toml"))
     assert eqx.tree_equal(again.scene, solved)
+
+
+def test_orient_velocity_and_land_targets_round_trip(tmp_path):
+    scene, _, recipes = _python_scene()
+    pad = ad.Box([0.0, 0.0, 0.0], [1.0, 1.0, 0.0])
+    targets = [ad.Orient("leaves", 0.5, flat=True, tolerance=0.3, indices=[1]),
+               ad.Orient("leaves", 0.5, [0.0, 1.0, 0.0]),
+               ad.Velocity("dust", 0.8, [1.0, 0.0, -0.5], tolerance=0.2),
+               ad.Velocity("dust", 0.8, speed=0.3, name="slow"),
+               ad.Land("dust", pad, 1.0, ground_height=0.1, height=0.05, tolerance=0.1)]
+    spec = io.to_spec(scene, targets, ad.free(scene, "flow.wind.velocity"),
+                      {"t1": 1.0, "dt": 0.01}, recipes=recipes)
+    tables = spec["targets"]
+    assert tables[0]["flat"] is True and tables[0]["normal"] == [0.0, 0.0, 1.0]
+    assert tables[3] == {"kind": "velocity", "bodies": "dust", "time": 0.8, "speed": 0.3,
+                         "name": "slow"}
+    assert tables[4]["ground_height"] == pytest.approx(0.1)
+    loaded = io.load(io.save(io.from_spec(spec), tmp_path / "timing.toml"))
+    assert eqx.tree_equal(loaded.targets, tuple(targets))
+    # without ground_height a land target lands on the scene's ground; Orient needs leaves
+    del tables[4]["ground_height"]
+    land = io.from_spec(spec).targets[4]
+    assert isinstance(land, ad.Land) and land.ground_height == pytest.approx(0.1)
+    tables[1]["bodies"] = "dust"
+    with pytest.raises(io.SceneFileError,
+                       match=r"\[\[targets\]\] #2 bodies: Orient\(dust.*no normal"):
+        io.from_spec(spec)
