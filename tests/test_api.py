@@ -214,11 +214,12 @@ SIGNATURES = {
     ),
     'aerodiff.scenes.cyclone_bin': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
-        " 'str' = 'leaves') -> 'tuple[Scene, Settings]'"
+        " 'str' = 'leaves', solid: 'bool' = False) -> 'tuple[Scene, Settings]'"
     ),
     'aerodiff.scenes.cyclone_bin_problem': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
-        " 'str' = 'leaves', max_steps: 'int | None' = None) -> 'Problem'"
+        " 'str' = 'leaves', max_steps: 'int | None' = None, solid: 'bool' = False)"
+        " -> 'Problem'"
     ),
     'aerodiff.scenes.leaves': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False) -> "
@@ -226,11 +227,12 @@ SIGNATURES = {
     ),
     'aerodiff.scenes.slide': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
-        " 'str' = 'leaves') -> 'tuple[Scene, Settings]'"
+        " 'str' = 'leaves', solid: 'bool' = False) -> 'tuple[Scene, Settings]'"
     ),
     'aerodiff.scenes.slide_problem': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
-        " 'str' = 'particles', max_steps: 'int | None' = None) -> 'Problem'"
+        " 'str' = 'particles', max_steps: 'int | None' = None, solid: 'bool' = False)"
+        " -> 'Problem'"
     ),
     'aerodiff.scenes.path': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
@@ -287,7 +289,7 @@ SIGNATURES = {
         "(traj: 'Trajectory', directory: 'str | Path', fps: 'float' = 24, "
         "groups: 'Sequence[str] | None' = None, formats: 'Sequence[str]' = "
         "('npz', 'csv', 'gltf'), *, up: 'Up' = 'y', triangles=None, "
-        "particle_size: 'float' = 0.01) -> 'list[Path]'"
+        "particle_size: 'float' = 0.01, obstacles=None) -> 'list[Path]'"
     ),
     'aerodiff.export.resample': (
         "(traj: 'Trajectory', fps: 'float' = 24, groups: 'Sequence[str] | None'"
