@@ -5,10 +5,10 @@ index, and says where their centroids must be: inside a region at a time (:class
 along a timed path (:class:`Path`), through a bin's mouth before a deadline (:class:`Capture`)
 or out of a region all the time (:class:`Avoid`); or how leaves face (:class:`Orient`), how
 fast bodies move (:class:`Velocity`) and where they come to rest on the ground
-(:class:`Land`) at a time. Each target maps a
-:class:`~aerodiff.Trajectory` to
+(:class:`Land`) at a time. Each target maps a :class:`~aerodiff.Trajectory` to
 
-- ``residuals(traj)``: a weighted residual vector for least squares, in metres, smooth and
+- ``residuals(traj)``: a weighted residual vector for least squares, in metres (Orient:
+  radians; Velocity and Land's speed term: m/s), smooth and
   finite (with finite gradients) everywhere, exactly 0 where the target is met and growing
   like the distance to it far away, so that a solver sees a slope while a leaf is still far
   from where it should go;
@@ -16,8 +16,10 @@ fast bodies move (:class:`Velocity`) and where they come to rest on the ground
 
 Times between saved frames are interpolated linearly between the two neighbouring frames.
 Distances outside a region pass through :func:`smooth_hinge`, ``max(s, 0)`` with its corner
-rounded over ``HINGE_WIDTH`` = 5 mm. Targets see centroids only: until exact obstacles exist,
-bodies pass through bin walls and slides unless an :class:`Avoid` target keeps them out.
+rounded over ``HINGE_WIDTH`` = 5 mm. Targets see centroids only (Orient: the leaves' saved
+orientations; Velocity and Land: the centroids' velocity between frames): until exact
+obstacles exist, bodies pass through bin walls and slides unless an :class:`Avoid` target
+keeps them out.
 """
 
 from __future__ import annotations
