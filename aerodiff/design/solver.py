@@ -69,7 +69,8 @@ def solve(
 
     Arguments:
         scene: the initial design (:class:`~aerodiff.Scene`).
-        targets: :mod:`~aerodiff.design.targets` (Keyframe, Path, Capture, Avoid).
+        targets: :mod:`~aerodiff.design.targets` (Keyframe, Path, Capture, Avoid, Orient,
+            Velocity, Land).
         free: which parameters may change, from :func:`~aerodiff.free`.
         t1, dt: simulated span and step in s (as for :func:`~aerodiff.simulate`).
         solver: ``"levenberg_marquardt"`` (default), ``"gauss_newton"``, ``"dogleg"``

@@ -45,7 +45,8 @@ def to_spec(scene: Scene, targets=(), free=None, settings=None, *, holdout=None,
         scene: the :class:`~aerodiff.Scene`. Flow groups, the ground and gravity are written
             explicitly; Particles groups as their positions, velocities, mass and drag (or
             their recipe, if ``recipes`` has one); Leaves groups as their recipe.
-        targets: Keyframe, Path, Capture or Avoid targets (or one target).
+        targets: Keyframe, Path, Capture, Avoid, Orient, Velocity or Land targets (or
+            one target).
         free: the free parameters, either in scene-file form, a dict ``{"names": [...],
             "bounds": {name: (lo, hi)}, "ties": [[...], ...], "scale": {...}}`` (None, inf or
             -inf for an open side; what was passed to :func:`~aerodiff.free`),
