@@ -17,9 +17,9 @@ fast bodies move (:class:`Velocity`) and where they come to rest on the ground
 Times between saved frames are interpolated linearly between the two neighbouring frames.
 Distances outside a region pass through :func:`smooth_hinge`, ``max(s, 0)`` with its corner
 rounded over ``HINGE_WIDTH`` = 5 mm. Targets see centroids only (Orient: the leaves' saved
-orientations; Velocity and Land: the centroids' velocity between frames): until exact
-obstacles exist, bodies pass through bin walls and slides unless an :class:`Avoid` target
-keeps them out.
+orientations; Velocity and Land: the centroids' velocity between frames). A target's
+region is not solid: bodies collide only with the scene's obstacles (``Scene(obstacles=)``),
+and a Capture whose region is a solid :class:`~aerodiff.Bin` counts who is inside it.
 """
 
 from __future__ import annotations
