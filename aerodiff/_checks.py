@@ -133,3 +133,19 @@ def check_same_size(owner: str, sizes: dict[str, int]) -> int:
         raise ValueError(f"{owner}: parameters disagree on the number of primitives ({listing})")
     (k,) = values
     return k
+
+
+def check_faces(name: str, faces, n_vertices: int, minimum: int = 1) -> np.ndarray:
+    """A triangle mesh's faces checked: (F, 3) integers with F >= ``minimum``, each an index
+    of the ``n_vertices`` vertices; returned as an int64 array. ``name`` prefixes the
+    messages (e.g. ``"MeshObstacle"``)."""
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < minimum:
+        raise ValueError(f"{name}.faces must have shape (F, 3) with F >= {minimum}"
+                         f"{' (a closed mesh)' if minimum >= 4 else ''}, got {tuple(f.shape)}")
+    if not np.issubdtype(f.dtype, np.integer):
+        raise TypeError(f"{name}.faces must be integers, got {f.dtype}")
+    if f.min() < 0 or f.max() >= n_vertices:
+        raise ValueError(f"{name}.faces must index the {n_vertices} vertices "
+                         f"(0 to {n_vertices - 1}), got {brief(f)}")
+    return f.astype(np.int64)

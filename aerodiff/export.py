@@ -472,13 +472,8 @@ def _write_glb(g, path: Path, name: str, times, fps: float, up: str, data: _Grou
                 for b, mesh in enumerate(meshes)]
     doc.nodes.append(g.Node(name=name, children=children))
     doc.scenes.append(g.Scene(name=name, nodes=[len(doc.nodes) - 1]))
-    doc.scene = 0
     doc.animations.append(animation)
-    raw = blob.bytes()
-    doc.buffers.append(g.Buffer(byteLength=len(raw)))
-    doc.set_binary_blob(raw)
-    doc.save_binary(str(path))
-    return path
+    return _save_glb(doc, blob, path)
 
 
 def _glb_meshes(g, doc, blob: _Blob, name: str, data: _GroupData,
@@ -783,9 +778,16 @@ def _write_obstacles_glb(g, path: Path, obstacles: dict[str, _ObstacleData], tim
             children.append(len(doc.nodes) - 1)
     doc.nodes.append(g.Node(name=OBSTACLES_STEM, children=children))
     doc.scenes.append(g.Scene(name=OBSTACLES_STEM, nodes=[len(doc.nodes) - 1]))
-    doc.scene = 0
     if animation.channels:
         doc.animations.append(animation)
+    return _save_glb(doc, blob, path)
+
+def _save_glb(doc, blob, path: Path) -> Path:
+    """Write ``doc`` (its first scene the default) with ``blob``'s bytes as its one binary
+    buffer to ``path`` (.glb)."""
+    g = _import_pygltflib()
+
+    doc.scene = 0
     raw = blob.bytes()
     doc.buffers.append(g.Buffer(byteLength=len(raw)))
     doc.set_binary_blob(raw)

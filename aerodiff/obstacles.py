@@ -26,7 +26,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ._checks import as_float_array, brief, check_nonzero_vectors, check_positive, is_concrete
+from ._checks import (
+    as_float_array,
+    check_faces,
+    check_nonzero_vectors,
+    check_positive,
+    is_concrete,
+)
 from ._numerics import safe_norm, unit
 from .geometry import AbstractRegion
 from .tracks import Track
@@ -610,15 +616,7 @@ class MeshObstacle(AbstractObstacle):
                  contact: Contact | None = None):
         self.vertices = as_float_array("MeshObstacle.vertices", vertices, ("V", 3))
         n_vertices = self.vertices.shape[0]
-        f = np.asarray(faces)
-        if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0:
-            raise ValueError(f"MeshObstacle.faces must have shape (F, 3) with F >= 1, got "
-                             f"{tuple(f.shape)}")
-        if not np.issubdtype(f.dtype, np.integer):
-            raise TypeError(f"MeshObstacle.faces must be integers, got {f.dtype}")
-        if f.min() < 0 or f.max() >= n_vertices:
-            raise ValueError(f"MeshObstacle.faces must index the {n_vertices} vertices "
-                             f"(0 to {n_vertices - 1}), got {brief(f)}")
+        f = check_faces("MeshObstacle", faces, n_vertices)
         if not isinstance(closed, bool):
             raise TypeError(f"MeshObstacle.closed must be True or False, got {closed!r}")
         self.faces = tuple((int(i), int(j), int(k)) for i, j, k in f)

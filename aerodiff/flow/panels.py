@@ -48,7 +48,7 @@ import lineax as lx
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from .._checks import as_float_array, brief, is_concrete
+from .._checks import as_float_array, check_faces, is_concrete
 from ..tracks import Track
 from .primitives import INV_4PI, AbstractField, Components, split
 
@@ -78,16 +78,7 @@ def check_mesh(faces, n_vertices: int, name: str = "PanelDeflected") -> np.ndarr
             edge not shared by exactly two faces (an open or non-manifold mesh) or two
             faces running along an edge the same way (inconsistent winding).
     """
-    f = np.asarray(faces)
-    if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 4:
-        raise ValueError(f"{name}.faces must have shape (F, 3) with F >= 4 (a closed mesh), "
-                         f"got {tuple(f.shape)}")
-    if not np.issubdtype(f.dtype, np.integer):
-        raise TypeError(f"{name}.faces must be integers, got {f.dtype}")
-    if f.min() < 0 or f.max() >= n_vertices:
-        raise ValueError(f"{name}.faces must index the {n_vertices} vertices "
-                         f"(0 to {n_vertices - 1}), got {brief(f)}")
-    f = f.astype(np.int64)
+    f = check_faces(name, faces, n_vertices, minimum=4)
     repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])
     if np.any(repeated):
         k = int(np.argmax(repeated))

@@ -216,23 +216,20 @@ def _through_the_wall(traj, met) -> int:
     return sum(bool(inside[: np.argmax(through[:, i]) + 1, i].any()) for i in np.flatnonzero(met))
 
 
-def test_solid_bin_and_slide_stop_the_bodies_and_the_bin_counts_who_is_inside():
-    """With ``solid=True`` the bin and the slide are obstacles: 30 particle leaves of the
-    rough design never pass the middle of the bin's 4 cm wall or floor (measured: 1.05 cm
-    deep at most, a fast particle stopped by the penalty contact); the solid
-    bin's Capture counts those inside it at 4 s (measured at seed 0: 10 of 30, 11 through
-    its mouth); the solid problems name their obstacles."""
-    scene, settings = scenes.get("cyclone_bin", small=True, body="particles", solid=True)
+def test_solid_bin_and_slide_name_their_obstacles():
+    """With ``solid=True`` the bin and the slide are the scene's obstacles, the bin's goal
+    counts who is inside it (its contact is tested in tests/test_obstacles.py; at seed 0 the
+    rough design's 30 particle leaves stop within 1.05 cm of the 4 cm wall's surface, 10 of
+    them inside the bin at 4 s)."""
+    scene, _ = scenes.get("cyclone_bin", small=True, body="particles", solid=True)
     assert scene.obstacles["bin"] is scenes.BIN
-    traj = ad.simulate(scene, **settings.simulate_kwargs())
-    c = np.asarray(traj["leaves"].centroids)
-    assert np.asarray(scenes.BIN.signed_distance(c)).min() > -0.02
-    inside = np.asarray(Capture("leaves", scenes.BIN, by=4.0).met(traj))
-    through = np.asarray(Capture("leaves", scenes.BIN_MOUTH, by=4.0).met(traj))
-    assert 3 <= inside.sum() <= through.sum() + 1 and _through_the_wall(traj, through) == 0
     p = scenes.problem("cyclone_bin", small=True, body="particles", solid=True)
     assert p.targets[0].region is scenes.BIN and p.goals == (0,)
+    assert p.targets[0].entry_penalty == 0.0
     assert [t.name for t in p.targets[1:]] == list(scenes.BIN_WALL_NAMES)
+    assert all(float(t.region.lo[0]) >= 0.34 or float(t.region.hi[0]) <= -0.34
+               or min(abs(float(t.region.lo[1])), abs(float(t.region.hi[1]))) >= 0.34
+               for t in p.targets[1:])  # the air outside the wall, not in it
     slide = scenes.problem("slide", small=True, solid=True)
     assert slide.scene.obstacles["slide"] is scenes.SLIDE_MESH
     assert slide.targets[0].region is scenes.SLIDE_MESH
