@@ -16,20 +16,20 @@ the path); window regions do not, since a window may be a large box that only cu
 
 Before a solve (:func:`before_solve`):
 
-- :func:`far_targets`: a goal target (Keyframe, Path, Capture; not Avoid, a region to stay
-  out of) more than ``FAR_FACTOR`` = 3 times the scene's size from every body it selects at
-  the start (distance to the region, 0 inside; a Path: to its nearest key point, less the
-  tolerance);
+- :func:`far_targets`: a goal target (Keyframe, Path, Capture, Land; not Avoid, a region to
+  stay out of; Orient and Velocity have no place) more than ``FAR_FACTOR`` = 3 times the
+  scene's size from every body it selects at the start (distance to the region, 0 inside; a
+  Path: to its nearest key point, less the tolerance);
 - :func:`unbounded_positions`: a free position (``POSITION_FIELDS``: a primitive's or a
   window region's ``centre``, a Track of them, a window Box's ``lo`` / ``hi``, bodies'
   ``positions``) with an open bound side; for a tie, its first name carries the bounds;
-- :func:`unreachable_deadlines`: a timed target (Keyframe at ``time``, Capture ``by``, each
-  key point of a Path at its time) farther from the nearest selected body than any body can
-  travel by then: ``(U + v0) t + g t^2 / 2``, with U the flow's speed bound, v0 the group's
-  largest initial speed and g = |gravity|. Drag pulls a body's velocity toward the air's,
-  which is at most U, so only gravity makes it faster than max(U, v0), by at most g per
-  second: |v(t)| <= max(U, v0) + g t (exact for particles; for leaves, whose springs act
-  inside the leaf, a model of the centroid). A body's terminal speed would tighten this, but
+- :func:`unreachable_deadlines`: a timed target (Keyframe at ``time``, Capture and Land
+  ``by``, each key point of a Path at its time) farther from the nearest selected body than
+  any body can travel by then: ``(U + v0) t + g t^2 / 2``, with U the flow's speed bound,
+  v0 the group's largest initial speed and g = |gravity|. Drag pulls a body's velocity
+  toward the air's, which is at most U, so only gravity makes it faster than max(U, v0), by
+  at most g per second: |v(t)| <= max(U, v0) + g t (exact for particles; for leaves, whose
+  springs act inside the leaf, a model of the centroid). A body's terminal speed would tighten this, but
   a leaf's (its flat fall) is no bound: edge-on it falls several times faster. Nothing is
   said when U is not finite.
 
@@ -63,7 +63,7 @@ from ..tracks import Track
 from .catalogue import LeafPath, field_name, is_times, value_at
 from .parameters import FreeParameters
 from .reparam import AbstractReparam
-from .targets import AbstractTarget, Avoid, Capture, Keyframe, Path
+from .targets import AbstractTarget, Avoid, Capture, Keyframe, Land, Path
 
 FAR_FACTOR = 3.0
 """A target, or a free position's move, is "far" beyond this many times the scene's size."""
@@ -289,7 +289,7 @@ def _deadlines(target: AbstractTarget, x: np.ndarray) -> Iterator[tuple[str, flo
     """(what, time, distance) of each timed goal of ``target`` for bodies at ``x``."""
     if isinstance(target, Keyframe):
         yield "its region", target.time, float(_goal_distance(target, x).min())
-    elif isinstance(target, Capture):
+    elif isinstance(target, Capture | Land):
         yield "its region", target.by, float(_goal_distance(target, x).min())
     elif isinstance(target, Path):
         points, times = np.asarray(target.points, float), np.asarray(target.times, float)

@@ -112,6 +112,12 @@ def test_early_capture_cannot_be_reached():
     (msg,) = unreachable_deadlines(scene, [path], t1=4.0)
     assert "key point 1 (t = 1.1 s)" in msg
 
+    # a landing pad too far to reach by its deadline, and one near enough
+    far_pad = ad.Land("dust", ad.Box([10.0, -1.0, 0.0], [11.0, 1.0, 0.1]), by=0.5)
+    near_pad = ad.Land("dust", ad.Box([1.0, -1.0, 0.0], [2.0, 1.0, 0.1]), by=3.0)
+    (msg,) = unreachable_deadlines(scene, [far_pad, near_pad], t1=4.0)
+    assert far_pad.label in msg and plain(msg)
+
 
 def test_no_deadline_check_without_a_finite_speed_bound(monkeypatch):
     scene = make_scene()
