@@ -29,9 +29,9 @@ Before a solve (:func:`before_solve`):
   v0 the group's largest initial speed and g = |gravity|. Drag pulls a body's velocity
   toward the air's, which is at most U, so only gravity makes it faster than max(U, v0), by
   at most g per second: |v(t)| <= max(U, v0) + g t (exact for particles; for leaves, whose
-  springs act inside the leaf, a model of the centroid). A body's terminal speed would tighten this, but
-  a leaf's (its flat fall) is no bound: edge-on it falls several times faster. Nothing is
-  said when U is not finite.
+  springs act inside the leaf, a model of the centroid). A body's terminal speed would
+  tighten this, but a leaf's (its flat fall) is no bound: edge-on it falls several times
+  faster. Nothing is said when U is not finite.
 
 After a solve (:func:`after_solve`):
 
