@@ -36,7 +36,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 
 from .._checks import as_float_array, brief, is_concrete
 from .._numerics import safe_norm, unit
-from ..body.leaves import Leaves
+from ..body.leaves import Leaves, quaternion_to_matrix
 from ..geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
 from ..obstacles import AbstractObstacle, Bin
 from ..sim import Trajectory
@@ -624,26 +624,28 @@ class Capture(AbstractTarget):
         if isinstance(self.region, Bin):
             c = _in_bin_frame(self.region, traj.times, c)
             mouth = _bin_mouth(self.region)
-            a, b, valid = _segments_to(traj.times, c, self.by)
+            segments = _segments_to(traj.times, c, self.by)
+            a, b, valid = segments
             went_in = jnp.any(_capturing(mouth, a, b, valid, _was_inside(mouth, a)), axis=0)
             cavity = _bin_cavity(self.region).signed_distance(interpolate(traj.times, c, self.by))
             # a body in the bin, or one that went in and out again, is scored by where it is
             # at the deadline; any other by its flight's gap to the mouth (the cavity's
             # distance would pull it through the wall)
             inside = went_in | (cavity <= 0.0)
-            guide = self._mouth_distance(traj.times, c, mouth)
+            guide = self._mouth_distance(segments, mouth)
             return self.weight * goal_hinge(jnp.where(inside, cavity + self.margin, guide))
         if not isinstance(self.region, Disk):
             x = interpolate(traj.times, c, self.by)
             return self.weight * goal_hinge(self.region.signed_distance(x) + self.margin)
-        return self.weight * goal_hinge(self._mouth_distance(traj.times, c, self.region))
+        segments = _segments_to(traj.times, c, self.by)
+        return self.weight * goal_hinge(self._mouth_distance(segments, self.region))
 
-    def _mouth_distance(self, times, c, mouth: Disk) -> Float[Array, " B"]:
-        """How far each body's flight came from passing through ``mouth`` (shrunk by the
-        margin) by the deadline, m: the soft minimum of the segments' gaps, plus the entry
-        term when ``entry_penalty`` > 0."""
+    def _mouth_distance(self, segments, mouth: Disk) -> Float[Array, " B"]:
+        """How far each body's flight (``segments``, from ``_segments_to`` up to the deadline)
+        came from passing through ``mouth`` (shrunk by the margin), m: the soft minimum of
+        the segments' gaps, plus the entry term when ``entry_penalty`` > 0."""
         disk = _shrunk(mouth, self.margin)
-        a, b, valid = _segments_to(times, c, self.by)
+        a, b, valid = segments
         gap = _mouth_gap(disk, a, b)
         # Segments after the deadline drop out.
         keep = valid[:, None]
@@ -789,12 +791,6 @@ def _path_velocity(times: Array, x: Float[Array, "F B 3"], t: float) -> Float[Ar
     return (x[i] - x[i - 1]) / (times[i] - times[i - 1])
 
 
-def _quaternion_z(q: Float[Array, "... 4"]) -> Float[Array, "... 3"]:
-    """The body z axis of unit quaternions (w, x, y, z): the third column of their rotation."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return jnp.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
-
-
 def _degrees_text(radians: float) -> str:
     return f"{math.degrees(radians):.3g} deg"
 
@@ -880,7 +876,7 @@ class Orient(AbstractTarget):
                              "orientations (particles have no normal); Orient needs leaves")
         if self.indices is not None:
             q = q[:, np.asarray(self.indices)]
-        n = unit(interpolate(traj.times, _quaternion_z(q), self.time))  # (B, 3)
+        n = unit(interpolate(traj.times, quaternion_to_matrix(q)[..., :, 2], self.time))  # (B, 3)
         d = jnp.broadcast_to(self.normal.astype(n.dtype), n.shape)
         cos = jnp.sum(n * d, -1)
         sin = safe_norm(jnp.cross(n, d))

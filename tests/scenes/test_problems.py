@@ -219,8 +219,8 @@ def _through_the_wall(traj, met) -> int:
 def test_solid_bin_and_slide_name_their_obstacles():
     """With ``solid=True`` the bin and the slide are the scene's obstacles, the bin's goal
     counts who is inside it (its contact is tested in tests/test_obstacles.py; at seed 0 the
-    rough design's 30 particle leaves stop within 1.05 cm of the 4 cm wall's surface, 10 of
-    them inside the bin at 4 s)."""
+    rough design's 30 particle leaves stop within 1.05 cm of the 4 cm wall's surface, 9 of
+    them inside the bin at 4 s, the 9 that crossed its mouth)."""
     scene, _ = scenes.get("cyclone_bin", small=True, body="particles", solid=True)
     assert scene.obstacles["bin"] is scenes.BIN
     p = scenes.problem("cyclone_bin", small=True, body="particles", solid=True)
