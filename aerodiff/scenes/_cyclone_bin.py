@@ -205,8 +205,9 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     around the bin), so leaves that arrive low are pressed against its outside, and neither
     the exact nor the shadow gradients see through the contact: measured at full size it
     is the harder problem (``benchmarks/README.md``, "Solid bin"), so it is not the default.
-    Without the Avoid targets it is harder still (100 particle leaves, seed 0: 36 -> 41 of
-    100 caught, against 36 -> 100 with them).
+    The Avoid targets beside the wall matter: with earlier forms of the residual, single runs
+    at seed 0 caught 36 -> 41 of 100 particle leaves without them and 36 -> 100 with them
+    (``benchmarks/README.md``).
 
     The design counts as solved (``result.successful``, the exit status of ``aerodiff demo``)
     when at least 95% of the bodies are captured (80% when ``small``).
