@@ -71,6 +71,7 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from .obstacles import MeshObstacle as MeshObstacle
     from .obstacles import PlaneObstacle as PlaneObstacle
     from .obstacles import SphereObstacle as SphereObstacle
+    from .rigs import Rig as Rig
     from .scene import Scene as Scene
     from .sim import RESULTS as RESULTS
     from .sim import BodyTrajectory as BodyTrajectory
@@ -127,6 +128,7 @@ _EXPORTS: dict[str, str] = {
     "MeshObstacle": "obstacles",
     "PlaneObstacle": "obstacles",
     "SphereObstacle": "obstacles",
+    "Rig": "rigs",
     "Scene": "scene",
     "RESULTS": "sim",
     "BodyTrajectory": "sim",
@@ -142,10 +144,10 @@ __all__ = [
     "Contact", "Cylinder", "CylinderObstacle", "Deflected", "DesignResult", "Disk", "Flow",
     "FreeParameters", "Ground", "Keyframe", "Land", "Leaves", "LineDoublet", "LineSource",
     "LineVortex", "MeshObstacle", "Orient", "Outcome", "Particles", "Path", "PlaneObstacle",
-    "Point", "PointDoublet", "PointSource", "Scene", "SimulationError", "Sphere",
+    "Point", "PointDoublet", "PointSource", "Rig", "Scene", "SimulationError", "Sphere",
     "SphereDeflected", "SphereObstacle", "SpiralVortex", "Track", "Trajectory", "Uniform",
     "Velocity", "Window", "body", "design", "export", "flow", "free", "geometry", "io",
-    "leaf_template", "obstacles", "plane_image", "plot", "report", "scene", "scenes", "sim",
+    "leaf_template", "obstacles", "plane_image", "plot", "report", "rigs", "scene", "scenes", "sim",
     "simulate", "solve", "tracks",
 ]
 _SUBMODULES = frozenset(__all__) - frozenset(_EXPORTS)

@@ -34,7 +34,8 @@ from ._checks import (
     is_concrete,
 )
 from ._numerics import safe_norm, unit
-from .geometry import AbstractRegion
+from .geometry import AbstractRegion, Box, Cylinder, Disk
+from .rigs import Rig, carried_by
 from .tracks import Track
 
 
@@ -410,6 +411,30 @@ class Bin(AbstractObstacle):
     def extent(self):
         c, outer = _keyframes(self.centre), float(self.radius + self.thickness)
         return c.min(0) - [outer, outer, 0.0], c.max(0) + [outer, outer, float(self.height)]
+
+    def mouth(self) -> Disk:
+        """The mouth in the bin's own frame (origin at ``centre``): the disk of the inner
+        radius at the rim, facing up (a square bin's: the disk inscribed in its mouth)."""
+        zero = jnp.zeros_like(self.height)
+        return Disk(centre=jnp.stack([zero, zero, self.height]), normal=[0.0, 0.0, 1.0],
+                    radius=self.radius)
+
+    def cavity(self) -> AbstractRegion:
+        """The air inside the bin in its own frame (origin at ``centre``): above the floor,
+        inside the wall, up to the rim; a Cylinder, or a Box for a square bin."""
+        zero = jnp.zeros_like(self.height)
+        if self.shape == "square":
+            r = self.radius
+            return Box(lo=jnp.stack([-r, -r, self.floor]), hi=jnp.stack([r, r, self.height]))
+        return Cylinder(centre=jnp.stack([zero, zero, self.floor]),
+                        axis=jnp.stack([zero, zero, self.height - self.floor]),
+                        radius=self.radius)
+
+    def centres(self, times: Float[Array, " F"]) -> Float[Array, "F 3"]:
+        """Where the bin's frame origin (``centre``) is at ``times`` (F,) s, (F, 3) m."""
+        if isinstance(self.centre, Track):
+            return jax.vmap(self.centre)(times)
+        return jnp.broadcast_to(self.centre, (times.shape[0], 3))
 
 
 # Vectors as component 3-tuples of arrays that broadcast against each other: the mesh's
@@ -798,3 +823,66 @@ def _safe_sqrt(x):
 OBSTACLE_KINDS = {"plane": PlaneObstacle, "sphere": SphereObstacle, "box": BoxObstacle,
                   "cylinder": CylinderObstacle, "bin": Bin, "mesh": MeshObstacle}
 """The obstacle classes by the kind a scene file names them."""
+
+
+class CarriedObstacle(AbstractObstacle):
+    """An obstacle written in a :class:`~aerodiff.Rig`'s coordinates, where the rig puts
+    it: moved, turned about +z, and carrying what it touches (the contact sees velocities
+    relative to the rig's material, its turn included). What :func:`place` makes of a
+    carried obstacle; its parameters stay the obstacle's and the rig's."""
+
+    obstacle: AbstractObstacle
+    rig: Rig
+    contact: Contact
+
+    def __init__(self, obstacle: AbstractObstacle, rig: Rig):
+        self.obstacle = obstacle
+        self.rig = rig
+        self.contact = obstacle.contact
+
+    def _pose_field(self):
+        return None  # the rig places it
+
+    def _local(self, x, t):
+        x = jnp.asarray(x)
+        return jnp.stack(self.rig.to_local((x[..., 0], x[..., 1], x[..., 2]), t), -1)
+
+    def signed_distance(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+        """Distance to the surface in m at time ``t`` s, negative inside; ``x`` (..., 3)."""
+        return self.obstacle.signed_distance(self._local(x, t), t)
+
+    def distance_and_gradient(self, x: Float[ArrayLike, "... 3"], t=0.0
+                              ) -> tuple[Float[Array, "..."], Float[Array, "... 3"]]:
+        """The signed distance (...,) m and its gradient (..., 3) at time ``t`` s."""
+        d, g = self.obstacle.distance_and_gradient(self._local(x, t), t)
+        return d, jnp.stack(self.rig.vector_to_world((g[..., 0], g[..., 1], g[..., 2]), t), -1)
+
+    def extent(self):
+        inner = self.obstacle.extent()
+        if inner is None:
+            return None
+        lo, hi = (np.asarray(c, float) for c in inner)
+        corners = np.stack(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij"), -1)
+        reach = float(np.linalg.norm(corners.reshape(-1, 3)[:, :2], axis=-1).max())
+        origins = self.rig.positions()  # any heading: the plan's farthest corner turns round
+        return (origins.min(0) + [-reach, -reach, lo[2]],
+                origins.max(0) + [reach, reach, hi[2]])
+
+    def accelerations(self, x, v, h, t=0.0) -> tuple[Array, Array, Array]:
+        """Contact acceleration (m/s^2) of points given as world components x, v (3-tuples
+        of arrays of shape S), for a step of h s from time t s."""
+        rig = self.rig
+        material = rig.point_velocity(x, t)
+        relative = rig.vector_to_local(tuple(vi - ui for vi, ui in zip(v, material,
+                                                                        strict=True)), t)
+        a = self.obstacle.accelerations(rig.to_local(x, t), relative, h, t)
+        return rig.vector_to_world(a, t)
+
+
+def place(obstacles: dict[str, AbstractObstacle], rigs: dict[str, Rig]
+          ) -> dict[str, AbstractObstacle]:
+    """The named ``obstacles`` where ``rigs`` put them: a carried one as a
+    :class:`CarriedObstacle`, the others as they are."""
+    carried = carried_by(rigs, "obstacles")
+    return {name: CarriedObstacle(o, rigs[carried[name]]) if name in carried else o
+            for name, o in obstacles.items()}

@@ -26,6 +26,7 @@ from jaxtyping import Array, Bool, Float
 from ._checks import is_concrete, positive_number
 from ._tracing import traced
 from .body.base import StabilityRates
+from .obstacles import place
 from .scene import Scene, wind_of
 
 Checkpoint = Literal["nested", "step", "none"]
@@ -64,6 +65,13 @@ class BodyTrajectory(eqx.Module):
     orientations: Float[Array, "F B 4"] | None = None
 
 
+class RigTrajectory(eqx.Module):
+    """A rig's pose at the saved frames: ``positions`` (F, 3) m, ``headings`` (F,) rad."""
+
+    positions: Float[Array, "F 3"]
+    headings: Float[Array, " F"]
+
+
 class Trajectory(eqx.Module):
     """The saved frames of a simulation.
 
@@ -72,12 +80,15 @@ class Trajectory(eqx.Module):
         bodies: body group name -> :class:`BodyTrajectory`; also ``traj["leaves"]``.
         finite: (F,) whether every saved state is finite.
         result: :class:`RESULTS` code (``RESULTS.successful`` or ``RESULTS.nonfinite``).
+        rigs: rig name -> :class:`RigTrajectory`, the scene's rigs at the frames (targets
+            on a carried obstacle read where it was).
     """
 
     times: Float[Array, " F"]
     bodies: dict[str, BodyTrajectory]
     finite: Bool[Array, " F"]
     result: RESULTS
+    rigs: dict[str, RigTrajectory] = eqx.field(default_factory=dict)
 
     def __getitem__(self, name: str) -> BodyTrajectory:
         try:
@@ -167,11 +178,13 @@ def _as_one_vector(tree):
 def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint: str):
     traced("simulate")
     flat_params, rebuild = _as_one_vector(
-        (scene.flow, scene.ground, scene.gravity, scene.obstacles))
+        (scene.flow, scene.ground, scene.gravity, scene.obstacles, scene.rigs))
 
     def step(carry):
-        flow, ground, gravity, obstacles = rebuild(flat_params)
-        wind = wind_of(flow, ground, obstacles)  # the flow itself unless a plane deflects it
+        flow, ground, gravity, obstacles, rigs = rebuild(flat_params)
+        # the flow itself unless rigs carry groups or a plane deflects it
+        wind = wind_of(flow, ground, obstacles, rigs)
+        obstacles = place(obstacles, rigs)
         # The carry holds each coordinate as its own array: stacked (3, *S) carries make
         # XLA:CPU emit one concatenate loop that recomputes the shared flow terms for every
         # component (measured 7x slower); the bodies' stacks below are sliced away again.
@@ -223,7 +236,8 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
         x, v = (jnp.stack(c, axis=1) for c in states[name])  # (F, 3, *S)
         bodies[name] = BodyTrajectory(**body.frames(x, v))
     result = RESULTS.where(jnp.all(finite), RESULTS.successful, RESULTS.nonfinite)
-    return Trajectory(times, bodies, finite, result)
+    rigs = {name: RigTrajectory(*rig.path(times)) for name, rig in scene.rigs.items()}
+    return Trajectory(times, bodies, finite, result, rigs)
 
 
 def stability_rates(scene: Scene) -> StabilityRates:

@@ -19,10 +19,11 @@ TOP_LEVEL = [
     'CylinderObstacle', 'Deflected', 'DesignResult', 'Disk', 'Flow', 'FreeParameters', 'Ground',
     'Keyframe', 'Land', 'Leaves', 'LineDoublet', 'LineSource', 'LineVortex', 'MeshObstacle',
     'Orient', 'Outcome', 'Particles', 'Path', 'PlaneObstacle', 'Point', 'PointDoublet',
-    'PointSource', 'RESULTS', 'Scene', 'SimulationError', 'Sphere', 'SphereDeflected',
+    'PointSource', 'RESULTS', 'Rig', 'Scene', 'SimulationError', 'Sphere', 'SphereDeflected',
     'SphereObstacle', 'SpiralVortex', 'Track', 'Trajectory', 'Uniform', 'Velocity', 'Window',
     'body', 'design', 'export', 'flow', 'free', 'geometry', 'io', 'leaf_template', 'obstacles',
-    'plane_image', 'plot', 'report', 'scene', 'scenes', 'sim', 'simulate', 'solve', 'tracks',
+    'plane_image', 'plot', 'report', 'rigs', 'scene', 'scenes', 'sim', 'simulate', 'solve',
+    'tracks',
 ]
 
 SIGNATURES = {
@@ -41,7 +42,7 @@ SIGNATURES = {
         "(bodies: 'str', region: 'AbstractRegion', by: 'float', *, indices: "
         "'Sequence[int] | None' = None, weight: 'float' = 1.0, softness: "
         "'float' = 0.01, entry_penalty: 'float' = 0.0, margin: 'float' = 0.0, "
-        "name: 'str | None' = None)"
+        "name: 'str | None' = None, rig: 'str | None' = None)"
     ),
     'aerodiff.Contact': (
         '(stiffness=200000.0, damping=400.0, friction=0.5, softness=0.0005, '
@@ -132,7 +133,11 @@ SIGNATURES = {
     'aerodiff.Scene': (
         "(flow: 'Flow', bodies: 'dict[str, AbstractBody]', ground: 'Ground | "
         "None' = None, gravity=(0.0, 0.0, -9.81), obstacles: 'dict[str, "
-        "AbstractObstacle] | None' = None)"
+        "AbstractObstacle] | None' = None, rigs: 'dict[str, Rig] | None' = None)"
+    ),
+    'aerodiff.Rig': (
+        "(position: 'ArrayLike | Sequence[float] | Track' = (0.0, 0.0, 0.0), heading: "
+        "'ArrayLike | Track' = 0.0, carries: 'Sequence[str]' = ())"
     ),
     'aerodiff.Sphere': '(centre, radius)',
     'aerodiff.SphereDeflected': "(flow: 'Flow', centre, radius)",
@@ -251,7 +256,7 @@ SIGNATURES = {
     ),
     'aerodiff.plot.regions': (
         "(items, ax=None, *, projection: 'str' = 'xz', color=None, alpha: "
-        "'float' = 0.2, labels: 'bool' = True)"
+        "'float' = 0.2, labels: 'bool' = True, rigs=None)"
     ),
     'aerodiff.plot.streamlines': (
         "(flow: 'Flow | AbstractPrimitive', plane='xy', extent=None, t: 'float'"

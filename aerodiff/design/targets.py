@@ -40,7 +40,7 @@ from ..body.leaves import Leaves, quaternion_to_matrix
 from ..geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
 from ..obstacles import AbstractObstacle, Bin
 from ..sim import Trajectory
-from ..tracks import Track, catmull_rom, interpolate
+from ..tracks import catmull_rom, interpolate
 
 HINGE_WIDTH = 0.005
 """m: the width over which :func:`smooth_hinge` rounds the corner of max(s, 0)."""
@@ -510,6 +510,9 @@ class Capture(AbstractTarget):
         entry_penalty: for a mouth, the weight (>= 0, dimensionless) of the depth below the
             mouth at which a body went into the bin through its wall; 0 (default): no such
             term.
+        rig: for a :class:`~aerodiff.Bin`, the name of the scene's rig that carries it (the
+            target then reads where the rig put the bin at each frame, and follows a solve
+            that frees the rig); None (default) for a bin on no rig.
         margin: m (>= 0, less than a mouth's radius): how far inside the goal the residual
             asks bodies to be: for a mouth, the residual (and :meth:`met_with_margin`, by
             which solve() ranks designs) sees a disk of radius ``radius - margin``; for a
@@ -573,11 +576,12 @@ class Capture(AbstractTarget):
     softness: float = eqx.field(static=True)
     entry_penalty: float = eqx.field(static=True)
     margin: float = eqx.field(static=True)
+    rig: str | None = eqx.field(static=True)
 
     def __init__(self, bodies: str, region: AbstractRegion, by: float, *,
                  indices: Sequence[int] | None = None, weight: float = 1.0,
                  softness: float = 0.01, entry_penalty: float = 0.0, margin: float = 0.0,
-                 name: str | None = None):
+                 name: str | None = None, rig: str | None = None):
         self.bodies, self.indices, self.weight, self.name = _check_common(
             "Capture", bodies, indices, weight, name)
         self.region = _check_region("Capture", bodies, region)
@@ -586,32 +590,44 @@ class Capture(AbstractTarget):
         self.entry_penalty = _check_number(f"Capture({bodies})", "entry_penalty",
                                            entry_penalty, minimum=0.0)
         self.margin = _check_number(f"Capture({bodies})", "margin", margin, minimum=0.0)
+        if rig is not None and (not isinstance(rig, str) or not isinstance(self.region, Bin)):
+            raise ValueError(f"Capture({bodies}): rig = {rig!r} must be the name of the rig "
+                             "that carries the region, which must then be a Bin")
+        self.rig = rig
         if isinstance(self.region, Disk | Bin) and is_concrete(self.region.radius) and \
                 np.float32(self.margin) >= np.asarray(self.region.radius, np.float32):
             raise ValueError(f"Capture({bodies}): margin = {self.margin:g} m must be less than "
                              f"the mouth's radius {float(self.region.radius):g} m")
 
-    def mouth(self) -> Disk | None:
+    def mouth(self, rigs: dict | None = None) -> Disk | None:
         """The mouth bodies go in through, in world coordinates: the region itself for a
         Disk, a :class:`~aerodiff.Bin`'s mouth (where the bin is at ``by``) for a bin, None
-        for a volume."""
+        for a volume. A bin on a rig needs the scene's ``rigs`` (``scene.rigs``)."""
         if isinstance(self.region, Disk):
             return self.region
         if not isinstance(self.region, Bin):
             return None
-        local, there = _bin_mouth(self.region), self.region.at(self.by)
+        local, there = self.region.mouth(), self.region.at(self.by)
         assert isinstance(there, Bin)
-        return Disk(centre=local.centre + jnp.asarray(there.centre), normal=local.normal,
-                    radius=local.radius)
+        centre = local.centre + jnp.asarray(there.centre)
+        if self.rig is not None:
+            if rigs is None or self.rig not in rigs:
+                raise ValueError(f"{self.label}: the bin rides on rig {self.rig!r}; pass the "
+                                 "scene's rigs to mouth(rigs) to place its mouth")
+            centre = rigs[self.rig].to_world(centre, self.by)
+        return Disk(centre=centre, normal=local.normal, radius=local.radius)
 
     def _kind_label(self) -> str:
         region = _region_name(self.region)
         margin = f", margin={self.margin:g} m" if self.margin else ""
-        return f"Capture({self._group_text()}, {region}, by={_time_text(self.by)}{margin})"
+        rig = f", rig={self.rig!r}" if self.rig else ""
+        return (f"Capture({self._group_text()}, {region}, by={_time_text(self.by)}{margin}"
+                f"{rig})")
 
     def validate(self, scene, t1: float) -> None:
         super().validate(scene, t1)
         self._span_error("by", self.by, t1)
+        self._check_rig(scene)
         flat = _flat_box_axes(self.region)
         if flat:
             raise ValueError(
@@ -622,12 +638,12 @@ class Capture(AbstractTarget):
     def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
         c = self._centroids(traj)
         if isinstance(self.region, Bin):
-            c = _in_bin_frame(self.region, traj.times, c)
-            mouth = _bin_mouth(self.region)
+            c = _in_bin_frame(self.region, self.rig, traj, c)
+            mouth = self.region.mouth()
             segments = _segments_to(traj.times, c, self.by)
             a, b, valid = segments
             went_in = jnp.any(_capturing(mouth, a, b, valid, _was_inside(mouth, a)), axis=0)
-            cavity = _bin_cavity(self.region).signed_distance(interpolate(traj.times, c, self.by))
+            cavity = self.region.cavity().signed_distance(interpolate(traj.times, c, self.by))
             # a body in the bin, or one that went in and out again, is scored by where it is
             # at the deadline; any other by its flight's gap to the mouth (the cavity's
             # distance would pull it through the wall)
@@ -639,6 +655,27 @@ class Capture(AbstractTarget):
             return self.weight * goal_hinge(self.region.signed_distance(x) + self.margin)
         segments = _segments_to(traj.times, c, self.by)
         return self.weight * goal_hinge(self._mouth_distance(segments, self.region))
+
+    def _check_rig(self, scene) -> None:
+        """The named rig is the scene's and carries this bin; a carried bin names its rig."""
+        rigs = getattr(scene, "rigs", {})
+        carried = {name: rig for rig in rigs for name in
+                   (p.split(".", 1)[1] for p in rigs[rig].carries if p.startswith("obstacles."))}
+        mine = [name for name, o in scene.obstacles.items()
+                if name in carried and _same(o, self.region)]
+        if self.rig is None:
+            if mine:
+                raise ValueError(f"{self.label}: obstacles.{mine[0]} rides on rig "
+                                 f"{carried[mine[0]]!r}: pass rig={carried[mine[0]]!r} so that "
+                                 "the target follows it")
+            return
+        if self.rig not in rigs:
+            raise ValueError(f"{self.label}: rig = {self.rig!r} is not a rig of the scene; "
+                             f"its rigs are {sorted(rigs)}")
+        if not any(carried[name] == self.rig for name in mine):
+            raise ValueError(f"{self.label}: rig {self.rig!r} carries no obstacle equal to "
+                             "this target's bin; pass the bin it carries "
+                             "(scene.obstacles[name])")
 
     def _mouth_distance(self, segments, mouth: Disk) -> Float[Array, " B"]:
         """How far each body's flight (``segments``, from ``_segments_to`` up to the deadline)
@@ -668,8 +705,8 @@ class Capture(AbstractTarget):
     def _met(self, traj: Trajectory, margin: float) -> Bool[Array, " B"]:
         c = self._centroids(traj)
         if isinstance(self.region, Bin):
-            x = interpolate(traj.times, _in_bin_frame(self.region, traj.times, c), self.by)
-            cavity = _bin_cavity(self.region)
+            x = interpolate(traj.times, _in_bin_frame(self.region, self.rig, traj, c), self.by)
+            cavity = self.region.cavity()
             return cavity.signed_distance(x) <= -margin if margin else cavity.contains(x)
         if not isinstance(self.region, Disk):
             x = interpolate(traj.times, c, self.by)
@@ -681,33 +718,23 @@ class Capture(AbstractTarget):
         return jnp.any(_capturing(disk, a, b, valid, was_inside), axis=0)
 
 
-def _in_bin_frame(bin_: Bin, times, c: Float[Array, "F B 3"]) -> Float[Array, "F B 3"]:
-    """Centroids relative to the bin's floor centre at each frame's time (a bin whose centre
-    is a Track carries its mouth and cavity along)."""
-    if isinstance(bin_.centre, Track):
-        centre = jax.vmap(bin_.centre)(times)
-    else:
-        centre = jnp.broadcast_to(bin_.centre, (times.shape[0], 3))
-    return c - centre[:, None, :]
+def _same(a, b) -> bool:
+    """Whether two obstacles are the same object or equal in every leaf."""
+    return a is b or bool(eqx.tree_equal(a, b))
 
 
-def _bin_mouth(bin_: Bin) -> Disk:
-    """The bin's mouth in its own frame: the disk of the inner radius at the rim, facing up
-    (a square bin's: the disk inscribed in its square mouth)."""
-    zero = jnp.zeros_like(bin_.height)
-    return Disk(centre=jnp.stack([zero, zero, bin_.height]), normal=[0.0, 0.0, 1.0],
-                radius=bin_.radius)
-
-
-def _bin_cavity(bin_: Bin) -> AbstractRegion:
-    """The air inside the bin in its own frame: above the floor, inside the wall, up to the
-    rim."""
-    zero = jnp.zeros_like(bin_.height)
-    if bin_.shape == "square":
-        r = bin_.radius
-        return Box(lo=jnp.stack([-r, -r, bin_.floor]), hi=jnp.stack([r, r, bin_.height]))
-    return Cylinder(centre=jnp.stack([zero, zero, bin_.floor]),
-                    axis=jnp.stack([zero, zero, bin_.height - bin_.floor]), radius=bin_.radius)
+def _in_bin_frame(bin_: Bin, rig: str | None, traj: Trajectory, c: Float[Array, "F B 3"]
+                  ) -> Float[Array, "F B 3"]:
+    """World centroids (F, B, 3) in the bin's frame at each frame's time: in the rig's
+    coordinates first when ``rig`` carries the bin, then relative to its ``centre`` (a Track
+    of it carries the mouth and cavity along)."""
+    if rig is not None:
+        path = traj.rigs[rig]
+        c = c - path.positions[:, None, :]
+        cos, sin = (f(path.headings)[:, None] for f in (jnp.cos, jnp.sin))
+        c = jnp.stack([cos * c[..., 0] + sin * c[..., 1], cos * c[..., 1] - sin * c[..., 0],
+                       c[..., 2]], -1)
+    return c - bin_.centres(traj.times)[:, None, :]
 
 
 class Avoid(AbstractTarget):

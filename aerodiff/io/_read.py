@@ -21,6 +21,7 @@ from ..design import SOLVERS, AbstractTarget, FreeParameters, free
 from ..flow.field import Flow
 from ..flow.primitives import AbstractPrimitive
 from ..obstacles import AbstractObstacle, Contact
+from ..rigs import Rig
 from ..scene import Scene
 from ._encode import plain_data
 from ._schema import (
@@ -128,15 +129,39 @@ def _scene(root: Where, spec: dict[str, Any], bodies_spec: dict) -> Scene:
         ground = _ground(Where(source, "[ground]"), spec["ground"])
     obstacles_spec = as_table(root, "obstacles", spec.get("obstacles", {}))
     obstacles = {name: _obstacle(source, name, table) for name, table in obstacles_spec.items()}
+    rigs_spec = as_table(root, "rigs", spec.get("rigs", {}))
+    rigs = {name: _rig(source, name, table) for name, table in rigs_spec.items()}
     kwargs = {}
     if "gravity" in spec:
         kwargs["gravity"] = read_numbers(root, "gravity", spec["gravity"], "an [x, y, z] vector")
     if "description" in spec:
         read_string(root, "description", spec["description"])
     try:
-        return Scene(flow, bodies, ground=ground, obstacles=obstacles, **kwargs)
+        return Scene(flow, bodies, ground=ground, obstacles=obstacles, rigs=rigs, **kwargs)
     except (ValueError, TypeError) as e:
         raise wrapped_error(root, e, "Scene", ("gravity",)) from None
+
+
+def _rig(source: str, name: str, table) -> Rig:
+    """``[rigs.NAME]``: ``position`` (an [x, y, z] point or a track table of them),
+    ``heading`` (rad, a number or a track table) and ``carries`` (dotted names)."""
+    at = Where(source, f"[rigs.{name}]")
+    table = as_table(Where(source, "[rigs]"), name, table)
+    check_keys(at, table, ("position", "heading", "carries"), what="a rig")
+    kwargs: dict[str, Any] = {}
+    if "position" in table:
+        kwargs["position"] = read_value(at, "position", table["position"], "an [x, y, z] point")
+    if "heading" in table:
+        kwargs["heading"] = read_value(at, "heading", table["heading"], "an angle in rad")
+    if "carries" in table:
+        carries = table["carries"]
+        if not isinstance(carries, list):
+            raise at.error("carries", f"expected a list of dotted names, got {show(carries)}")
+        kwargs["carries"] = tuple(read_string(at, "carries", c) for c in carries)
+    try:
+        return Rig(**kwargs)
+    except (ValueError, TypeError) as e:
+        raise wrapped_error(at, e, "Rig", ("position", "heading", "carries")) from None
 
 
 def _targets(root: Where, tables, scene: Scene,
@@ -412,6 +437,8 @@ def _target(at: Where, table, scene: Scene, t1: float) -> AbstractTarget:
             kwargs[key] = read_region(at, key, v)
         elif key == "name":
             kwargs[key] = read_string(at, key, v)
+        elif key == "rig":
+            kwargs[key] = read_string(at, key, v, sorted(scene.rigs))
         elif key == "indices":
             if not isinstance(v, list) or not v:
                 raise at.error(key, f"expected a non-empty list of body indices, got {show(v)}")

@@ -89,6 +89,8 @@ def to_spec(scene: Scene, targets=(), free=None, settings=None, *, holdout=None,
     if scene.obstacles:
         spec["obstacles"] = {name: _obstacle_table(f"obstacles.{name}", obstacle)
                              for name, obstacle in scene.obstacles.items()}
+    if scene.rigs:
+        spec["rigs"] = {name: _rig_table(rig) for name, rig in scene.rigs.items()}
     if targets:
         spec["targets"] = [_target_table(k, t, scene) for k, t in enumerate(targets)]
     if free is not None:
@@ -161,6 +163,11 @@ def _difference(a: Scene, b: Scene) -> str | None:
     for name, obstacle in b.obstacles.items():
         if not bool(eqx.tree_equal(a.obstacles[name], obstacle)):
             return f"obstacles.{name}"
+    if set(a.rigs) != set(b.rigs):
+        return "rigs"
+    for name, rig in b.rigs.items():
+        if not bool(eqx.tree_equal(a.rigs[name], rig)):
+            return f"rigs.{name}"
     if not bool(eqx.tree_equal(a, b)):
         return "gravity"
     return None
@@ -249,6 +256,13 @@ def _obstacle_table(where: str, obstacle) -> dict[str, Any]:
         else:
             table[key] = encode_value(value)  # numbers, or a track table for a position
     return table
+
+
+def _rig_table(rig) -> dict[str, Any]:
+    """``[rigs.NAME]``: its position and heading (numbers or track tables), what it
+    carries."""
+    return {"position": encode_value(rig.position), "heading": encode_value(rig.heading),
+            "carries": list(rig.carries)}
 
 
 def _target_table(k: int, target, scene: Scene) -> dict[str, Any]:

@@ -17,7 +17,7 @@ from ._axes import (
 )
 from ._outcomes import MET_COLOUR, body_outcome, keyframe_positions, target_name
 from .glyphs import glyphs_beneath
-from .outlines import regions
+from .outlines import regions, rig_paths, rigs_of
 
 """The primitives' glyphs' radius on a trajectory plot, as a fraction of the paths' longer
 extent: small beside the paths and the targets they are drawn over."""
@@ -50,6 +50,9 @@ def trajectories(traj: Trajectory, group: str, ax=None, *, projection: str = "xz
             Keyframe of the group also marks where its bodies are at its time (diamonds).
         flow: a :class:`~aerodiff.Flow` whose primitives to draw as glyphs (their kind and
             turn, as in :func:`streamlines`) at the first saved time; 2D views only.
+
+    A scene's rigs (``traj.rigs``) are drawn as their paths (dashed, from an open square to
+    a filled one), and a Capture on a rig has its mouth where the rig put it.
 
     Returns:
         The matplotlib Axes drawn into (``ax.figure`` is its figure). Path ``b`` is the line
@@ -88,9 +91,10 @@ def trajectories(traj: Trajectory, group: str, ax=None, *, projection: str = "xz
         handles += _end_markers(ax, centroids, axes_idx,
                                 None if outcome is None else outcome.colours())
     handles += draw_ground(ax, ground, projection, centroids)
+    handles += rig_paths(traj, ax, projection)
     if targets is not None:
         n_before = len(ax.get_legend_handles_labels()[0])
-        regions(targets, ax, projection=projection)
+        regions(targets, ax, projection=projection, rigs=rigs_of(traj))
         handles += ax.get_legend_handles_labels()[0][n_before:]
         handles += _keyframe_markers(ax, targets, traj, group, axes_idx)
     if flow is not None and projection != "3d":

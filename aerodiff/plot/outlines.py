@@ -23,7 +23,7 @@ _SECTION_GRID = 160
 
 
 def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float = 0.2,
-            labels: bool = True):
+            labels: bool = True, rigs=None):
     """Draw regions and the targets that use them.
 
     Arguments:
@@ -42,6 +42,8 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
             avoided regions a light red, paths blue, landing regions brown).
         alpha: fill opacity of the regions (an avoided region's is a third of it).
         labels: write each target's name (or its kind, and a Keyframe's time) beside it.
+        rigs: the scene's rigs (``scene.rigs``), where a Capture names one: its mouth is
+            drawn where the rig puts it at the deadline.
 
     What each is drawn as: a :class:`~aerodiff.Capture` through a :class:`~aerodiff.Disk`
     as a bin: its mouth's rim in bold, an arrow along the normal (the side bodies enter
@@ -106,7 +108,7 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
             _draw_region(ax, region, projection, gid, c, alpha / 3, legend=legend,
                          edge=dict(ls=":", lw=0.9))
             continue  # no name in place: the legend says what the light zones are
-        mouth = item.mouth() if isinstance(item, Capture) else None
+        mouth = item.mouth(rigs) if isinstance(item, Capture) else None
         bin_mouth = mouth is not None
         legend = f"{text} (bin)" if bin_mouth else text
         # a solid Bin is drawn as the scene's obstacle: its target is the mouth alone
@@ -367,3 +369,43 @@ def _draw_path(ax, path: Path, projection, gid, color, labels):
         for p, tk in zip(points, times, strict=True):
             ax.text(*(p[k] for k in idx), f" {tk:.3g} s", fontsize=7, color=color, gid=gid,
                     zorder=6)
+
+
+RIG_COLOUR = "0.2"
+
+
+def rigs_of(traj) -> dict:
+    """The rigs of a trajectory's scene rebuilt from its frames (``traj.rigs``): Rigs whose
+    position and heading are Tracks through the saved poses, for :func:`regions`."""
+    from ..rigs import Rig
+    from ..tracks import Track
+
+    times = np.asarray(traj.times, float)
+    return {name: Rig(Track(times, np.asarray(p.positions, float)),
+                      Track(times, np.asarray(p.headings, float)))
+            for name, p in getattr(traj, "rigs", {}).items()}
+
+
+def rig_paths(traj, ax, projection: str) -> list:
+    """Draw each rig's path over the saved frames (``traj.rigs``): a dashed line from an
+    open square at the first frame to a filled one at the last, with its heading there as
+    a tick, labelled ``"rig <name>"``; the legend handles."""
+    handles = []
+    idx = PROJECTIONS[projection]
+    for name, path in getattr(traj, "rigs", {}).items():
+        p = np.asarray(path.positions, float)
+        coords = [p[:, i] for i in idx]
+        (line,) = ax.plot(*coords, ls="--", lw=1.3, color=RIG_COLOUR, gid=f"rig:{name}",
+                          label=f"rig {name}", zorder=4)
+        ax.plot(*[c[:1] for c in coords], ls="", marker="s", mfc="none", mec=RIG_COLOUR,
+                ms=6, gid=f"rig:{name}:start", zorder=4)
+        ax.plot(*[c[-1:] for c in coords], ls="", marker="s", color=RIG_COLOUR, ms=6,
+                gid=f"rig:{name}:end", zorder=4)
+        if projection == "xy" and len(p):
+            psi = float(np.asarray(path.headings)[-1])
+            span = max(float(np.ptp(p[:, :2], axis=0).max()), 0.2)
+            tip = p[-1, :2] + 0.15 * span * np.array([np.cos(psi), np.sin(psi)])
+            ax.plot([p[-1, 0], tip[0]], [p[-1, 1], tip[1]], color=RIG_COLOUR, lw=1.6,
+                    gid=f"rig:{name}:heading", zorder=4)
+        handles.append(line)
+    return handles

@@ -145,6 +145,13 @@ def test_tracks_windows_and_free_as_the_reader_takes_them():
     assert set(TABLES["free"]) == free
 
 
+def test_the_rig_table():
+    from aerodiff import Rig
+
+    check_table("rig", defaults(Rig))
+    assert reader_keys(BASE + "[rigs.r]\nzzz = 1\n") == set(TABLES["rig"])
+
+
 def test_the_toml_example_loads_as_pasted():
     blocks = re.findall(r"^```toml\n(.*?)^```", DOC.read_text(), re.MULTILINE | re.DOTALL)
     assert blocks
