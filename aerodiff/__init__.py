@@ -20,6 +20,7 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from . import io as io
     from . import obstacles as obstacles
     from . import plot as plot
+    from . import rigs as rigs
     from . import scene as scene
     from . import scenes as scenes
     from . import sim as sim

@@ -161,6 +161,11 @@ class AbstractObstacle(AbstractRegion):
         value = None if field is None else getattr(self, field)
         return value if isinstance(value, Track) else None
 
+    @property
+    def moves(self) -> bool:
+        """Whether the solid moves: its position is a Track (or its rig's pose is)."""
+        return self._track() is not None
+
     def at(self, t) -> AbstractObstacle:
         """The obstacle where it is at time ``t`` s (itself unless its position is a Track)."""
         track, field = self._track(), self._pose_field()
@@ -176,7 +181,8 @@ class AbstractObstacle(AbstractRegion):
         t = jnp.asarray(t, track.values.dtype)
         return jax.jvp(track, (t,), (jnp.ones_like(t),))[1]
 
-    def signed_distance(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+    def signed_distance(self, x: Float[ArrayLike, "... 3"], t: ArrayLike = 0.0
+                        ) -> Float[Array, "..."]:
         """Distance to the surface in m at time ``t`` s, negative inside; ``x`` has shape
         (..., 3)."""
         return jnp.vectorize(self.at(t)._distance, signature="(3)->()")(jnp.asarray(x))
@@ -704,7 +710,8 @@ class MeshObstacle(AbstractObstacle):
     def _distance(self, x):
         return self._distances(x)
 
-    def signed_distance(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+    def signed_distance(self, x: Float[ArrayLike, "... 3"], t: ArrayLike = 0.0
+                        ) -> Float[Array, "..."]:
         """Distance to the surface in m, negative inside; ``x`` has shape (..., 3)."""
         return self._distances(jnp.asarray(x))
 
@@ -843,11 +850,17 @@ class CarriedObstacle(AbstractObstacle):
     def _pose_field(self):
         return None  # the rig places it
 
+    @property
+    def moves(self) -> bool:
+        """Whether the rig moves or turns it, or its own position is a Track."""
+        return self.obstacle.moves or self.rig.keyframe_times().size > 1
+
     def _local(self, x, t):
         x = jnp.asarray(x)
         return jnp.stack(self.rig.to_local((x[..., 0], x[..., 1], x[..., 2]), t), -1)
 
-    def signed_distance(self, x: Float[ArrayLike, "... 3"], t=0.0) -> Float[Array, "..."]:
+    def signed_distance(self, x: Float[ArrayLike, "... 3"], t: ArrayLike = 0.0
+                        ) -> Float[Array, "..."]:
         """Distance to the surface in m at time ``t`` s, negative inside; ``x`` (..., 3)."""
         return self.obstacle.signed_distance(self._local(x, t), t)
 

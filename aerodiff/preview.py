@@ -200,19 +200,26 @@ class Preview:
 
     def _draw_obstacles(self):
         """The scene's obstacles under the paths, as :func:`aerodiff.plot.regions` draws
-        them (their sections through the middle, at t = 0), with the current values."""
+        them (their sections through the middle, at t = 0, where the rigs put them), and the
+        rigs' paths, with the current values."""
         from .plot import regions
+        from .plot.outlines import draw_rig_paths
 
         for artist in self.obstacle_artists:
             artist.remove()
         self.obstacle_artists = []
-        obstacles = self._scene_at(self.values).obstacles
-        if not obstacles:
+        scene = self._scene_at(self.values)
+        obstacles = scene.placed_obstacles
+        if not obstacles and not scene.rigs:
             return
         ax = self.ax_paths
         before = set(ax.get_children())
         limits = ax.get_xlim(), ax.get_ylim()
-        regions(obstacles, ax, projection=self.projection)
+        if obstacles:
+            regions(obstacles, ax, projection=self.projection)
+        times = np.linspace(0.0, self.t1, 61)
+        draw_rig_paths(ax, {name: rig.path(times) for name, rig in scene.rigs.items()},
+                       self.projection)
         ax.set_xlim(*limits[0])  # the paths frame the view; a plane's section fills it
         ax.set_ylim(*limits[1])
         self.obstacle_artists = [a for a in ax.get_children() if a not in before]

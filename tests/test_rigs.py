@@ -218,3 +218,34 @@ def test_plots_draw_the_rig_path():
     assert len(path) == 1
     np.testing.assert_allclose(path[0].get_xdata()[[0, -1]], [0.0, 2.0], atol=1e-6)
     assert "rig cart" in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_the_animation_moves_a_carried_bin(tmp_path):
+    """Frame by frame the bin's section is drawn where its rig is: its x-extent at the last
+    frame is shifted by the rig's travel from the first (2 m)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from aerodiff.plot import animation
+
+    bin_ = ad.Bin([0.0, 0.0, 0.0], 0.3, 0.5)
+    rig = ad.Rig(ad.Track([0.0, 1.0], [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]]),
+                 carries=("obstacles.bin",))
+    scene = ad.Scene(ad.Flow(), {"p": ad.Particles(jnp.array([[1.0, 1.0, 1.0]]))},
+                     gravity=(0.0, 0.0, 0.0), obstacles={"bin": bin_}, rigs={"cart": rig})
+    traj = ad.simulate(scene, 1.0, 1 / 100, save_every=10, check_stability=False)
+    still, moving = animation._split_moving(scene.placed_obstacles)
+    assert not still and list(moving) == ["bin"]
+    shots = animation._shots(traj, "p", None, None)
+    fig, ax = animation._figure(shots, "xz", (6, 4), 50, None, still, True, traj, moving)
+    drawer = animation._Drawer(ax, shots, "xz", "p", "k", None, 1.0, False, None, moving)
+    spans = []
+    for n in (0, len(shots.times) - 1):
+        drawer(n)
+        xs = np.concatenate([a.get_path().vertices[:, 0] for a in drawer.drawn
+                             if (a.get_gid() or "").startswith(f"frame:{n}:obstacle")])
+        spans.append((xs.min(), xs.max()))
+    np.testing.assert_allclose(np.subtract(spans[1], spans[0]), [2.0, 2.0], atol=0.08)
+    path = animation.animate(traj, "p", tmp_path / "a.gif", frames=3,
+                             targets=scene.placed_obstacles)
+    assert path.stat().st_size > 0

@@ -32,17 +32,19 @@ from ._safe import EXIT_INTERRUPTED, warner, write_optional, write_whole
 _WARN = warner("demo")
 
 def demo(name: str = DEFAULT_DEMO, *, out: Path | str | None = None, small: bool = False,
-         seed: int = 0, animation: bool = True, body: str | None = None) -> int:
+         seed: int = 0, animation: bool = True, body: str | None = None,
+         solid: bool = False) -> int:
     """Simulate the built-in scene ``name``; write ``trajectories.png``, ``summary.json``
     and (unless ``animation=False``) ``animation.gif`` into ``out`` (default
     ``./aerodiff-out/NAME``). ``body``: ``"leaves"`` or ``"particles"`` for the scenes
-    that have both (None: the scene's default). Returns 0 on success, 1 if the run turned
-    non-finite (the files are written either way)."""
+    that have both (None: the scene's default); ``solid``: the scene's obstacle (a bin, a
+    slide) as a solid, for the scenes that have one. Returns 0 on success, 1 if the run
+    turned non-finite (the files are written either way)."""
     out = Path("aerodiff-out") / name if out is None else Path(out)
     t_start = time.perf_counter()
     say(f"aerodiff {__version__}: demo {name!r}: {scenes.describe(name)}")
     say(f"building the scene ({'small' if small else 'full'} size, seed {seed}) ...")
-    scene, settings = scenes.get(name, small=small, seed=seed, **body_kwargs(body))
+    scene, settings = scenes.get(name, small=small, seed=seed, **size_kwargs(body, solid))
     build_s = time.perf_counter() - t_start
     say(f"  {scene_line(scene)} ({build_s:.1f} s)")
     traj, timing = _simulate_timed(scene, settings)
@@ -98,27 +100,27 @@ def _simulate_timed(scene: Scene, settings: scenes.Settings) -> tuple[Trajectory
     return traj, {"compile_s": round(compile_time, 3), "wall_s": round(wall_s, 3)}
 
 
-def body_kwargs(body: str | None) -> dict[str, str]:
-    """The ``body=`` size argument of a built-in scene, if one was asked for."""
-    return {} if body is None else {"body": body}
+def size_kwargs(body: str | None, solid: bool = False) -> dict:
+    """The ``body=`` and ``solid=`` arguments of a built-in scene, those asked for."""
+    return {**({} if body is None else {"body": body}), **({"solid": True} if solid else {})}
 
 
 def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
                small: bool = False, seed: int = 0, animation: bool = True,
-               body: str | None = None) -> int:
+               body: str | None = None, solid: bool = False) -> int:
     """Solve the built-in design problem ``name`` (:func:`aerodiff.scenes.problem`) from its
     rough initial design, showing progress; write ``trajectories.png`` (before and after),
     ``report.json`` (targets met before, after and on held-out bodies, parameters,
     statistics, history) and (unless ``animation=False``) ``animation.gif`` (the solved
-    design, its targets drawn) into ``out`` (default ``./aerodiff-out/NAME``). ``body`` as
-    for :func:`demo`. Returns the exit status of ``aerodiff solve``: 0 when the design meets
-    its goals (the problem's goal fraction of the bodies), :data:`EXIT_NOT_SOLVED` when not
-    (the files are written all the same)."""
+    design, its targets drawn) into ``out`` (default ``./aerodiff-out/NAME``). ``body`` and
+    ``solid`` as for :func:`demo`. Returns the exit status of ``aerodiff solve``: 0 when the
+    design meets its goals (the problem's goal fraction of the bodies),
+    :data:`EXIT_NOT_SOLVED` when not (the files are written all the same)."""
     out = Path("aerodiff-out") / name if out is None else Path(out)
     say(f"aerodiff {__version__}: demo {name!r} (a design problem, solved): "
         f"{scenes.describe(name)}")
     say(f"building the problem ({'small' if small else 'full'} size, seed {seed}) ...")
-    problem = scenes.problem(name, small=small, seed=seed, **body_kwargs(body))
+    problem = scenes.problem(name, small=small, seed=seed, **size_kwargs(body, solid))
     assert problem.free is not None  # a built-in problem has free parameters
     say("  targets: " + "; ".join(t.label for t in problem.targets))
     say(f"  free: {', '.join(problem.free.names)}")
@@ -161,15 +163,15 @@ def demo_solve(name: str = DEFAULT_DEMO, *, out: Path | str | None = None,
 
 
 def save_problem(name: str, path: Path | str, *, small: bool = False, seed: int = 0,
-                 body: str | None = None) -> int:
+                 body: str | None = None, solid: bool = False) -> int:
     """Write the built-in design problem ``name`` (:func:`aerodiff.scenes.problem` at
-    ``small``, ``seed``, ``body``) as a scene file at ``path`` (:func:`aerodiff.io.save`),
-    without solving it; says where it wrote. Returns 0, or 1 when the file cannot be
-    written (the reason on stderr)."""
+    ``small``, ``seed``, ``body``, ``solid``) as a scene file at ``path``
+    (:func:`aerodiff.io.save`), without solving it; says where it wrote. Returns 0, or 1
+    when the file cannot be written (the reason on stderr)."""
     path = Path(path)
     say(f"aerodiff {__version__}: the design problem {name!r} "
         f"({'small' if small else 'full'} size, seed {seed}) as a scene file ...")
-    problem = scenes.problem(name, small=small, seed=seed, **body_kwargs(body))
+    problem = scenes.problem(name, small=small, seed=seed, **size_kwargs(body, solid))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         io.save(problem, path)

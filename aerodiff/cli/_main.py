@@ -32,15 +32,15 @@ def main(argv: list[str] | None = None) -> int:
         from ._demo import save_problem
 
         return save_problem(args.name, args.save_toml, small=args.small, seed=args.seed,
-                            body=args.body)
+                            body=args.body, solid=args.solid)
     from .. import scenes
     from ._demo import demo, demo_solve
 
     if args.name in scenes.problem_names() and not args.forward:
         return demo_solve(args.name, out=args.out, small=args.small, seed=args.seed,
-                          animation=not args.no_animation, body=args.body)
+                          animation=not args.no_animation, body=args.body, solid=args.solid)
     return demo(args.name, out=args.out, small=args.small, seed=args.seed,
-                animation=not args.no_animation, body=args.body)
+                animation=not args.no_animation, body=args.body, solid=args.solid)
 
 
 def takes_body(name: str) -> bool:
@@ -48,6 +48,13 @@ def takes_body(name: str) -> bool:
     from .. import scenes
 
     return "body" in inspect.signature(scenes.factory(name)).parameters
+
+
+def takes_solid(name: str) -> bool:
+    """Whether the built-in scene ``name`` has a ``solid=`` argument (a solid obstacle)."""
+    from .. import scenes
+
+    return "solid" in inspect.signature(scenes.factory(name)).parameters
 
 
 def list_scenes() -> int:

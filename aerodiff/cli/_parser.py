@@ -22,6 +22,7 @@ EXIT_NOT_SOLVED = 3  # the files are written, but the design does not meet its g
 # them against the registry.
 SCENE_NAMES = ("leaves", "cyclone_bin", "slide", "path")
 WITH_BODY = ("cyclone_bin", "slide", "path")
+WITH_SOLID = ("cyclone_bin", "slide")  # those with a solid= argument (--solid)
 PROBLEM_NAMES = ("cyclone_bin", "slide", "path")  # aerodiff.scenes.problem_names()
 SCENE_FILES_DOC = "docs/scene-files.md"  # the scene-file reference, in the repository
 
@@ -66,9 +67,13 @@ def _add_demo(commands) -> argparse.ArgumentParser:
     demo_parser.add_argument("--body", choices=["leaves", "particles"], default=None,
                              help="six-triangle leaves or particle leaves (default: the "
                              "scene's: leaves for cyclone_bin, particles for slide and path)")
+    demo_parser.add_argument("--solid", action="store_true",
+                             help="the scene's obstacle as a solid that bodies collide with "
+                             f"(the bin, the slide; for {', '.join(WITH_SOLID)}); default: "
+                             "see-through, as in the paper")
     demo_parser.add_argument("--save-toml", type=Path, default=None, metavar="FILE",
-                             help="write the design problem NAME (at --small, --seed, --body) "
-                             "as a scene file to FILE and exit, without solving it (then: "
+                             help="write the design problem NAME (at --small, --seed, --body, "
+                             "--solid) as a scene file to FILE and exit, without solving it (then: "
                              "aerodiff solve FILE)")
     return demo_parser
 
@@ -118,7 +123,8 @@ def _add_solve(commands) -> None:
 
 def check_demo(args: argparse.Namespace, demo_parser: argparse.ArgumentParser) -> None:
     """The checks of ``aerodiff demo``'s arguments that argparse cannot make: a known scene,
-    ``--body`` only for a scene that has both kinds (exits with argparse's status 2)."""
+    ``--body`` only for a scene that has both kinds, ``--solid`` only for one with an
+    obstacle (exits with argparse's status 2)."""
     if args.list:
         return
     if args.name not in SCENE_NAMES:
@@ -127,6 +133,9 @@ def check_demo(args: argparse.Namespace, demo_parser: argparse.ArgumentParser) -
     if args.body and args.name not in WITH_BODY:
         demo_parser.error(f"--body: the scene {args.name!r} has one kind of body; "
                           f"--body is for {', '.join(WITH_BODY)}")
+    if args.solid and args.name not in WITH_SOLID:
+        demo_parser.error(f"--solid: the scene {args.name!r} has no obstacle to make solid; "
+                          f"--solid is for {', '.join(WITH_SOLID)}")
     if args.save_toml is not None and args.name not in PROBLEM_NAMES:
         demo_parser.error(f"--save-toml: the scene {args.name!r} is not a design problem; "
                           f"--save-toml is for {', '.join(PROBLEM_NAMES)}")

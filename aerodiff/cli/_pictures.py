@@ -44,8 +44,8 @@ def write_animation(path: Path, traj: Trajectory, scene: Scene,
     say(f"writing {path} ({frames} frames) ...")
     plot.animate(traj, group, path, fps=ANIMATION_FPS, frames=frames, size=ANIMATION_SIZE,
                  dpi=ANIMATION_DPI, projection="xz",
-                 targets=[*targets, *scene.obstacles.values()] or None,
-                 ground=scene.ground, flow=scene.flow, min_leaf_px=8.0, progress=True)
+                 targets=[*targets, *scene.placed_obstacles.values()] or None,
+                 ground=scene.ground, flow=_drawn_flow(scene), min_leaf_px=8.0, progress=True)
 
 
 def write_before_after(path: Path, problem: Problem, result: DesignResult, name: str) -> None:
@@ -57,12 +57,12 @@ def write_before_after(path: Path, problem: Problem, result: DesignResult, name:
 
     scene = problem.scene
     trajs = (result.initial_trajectory, result.trajectory)
-    flows = (scene.flow, result.scene.flow)
+    flows = (_drawn_flow(scene), _drawn_flow(result.scene))
     shown = goal_indices(problem)
     # the goals first: the first target of a group that is met or not colours its paths
     targets = [problem.targets[i] for i in shown] + [
         t for i, t in enumerate(problem.targets) if i not in shown]
-    drawn = [*targets, *scene.obstacles.values()]  # obstacles as solid sections
+    drawn = [*targets, *scene.placed_obstacles.values()]  # obstacles as solid sections
     marks = target_points(targets)
     c = np.concatenate([_centroids(trajs, scene), marks])
     lo, hi = (c.min(0) - 0.2, c.max(0) + 0.2) if c.size else (-np.ones(3), np.ones(3))
@@ -162,15 +162,15 @@ def write_picture(path: Path, traj: Trajectory, scene: Scene, name: str,
     heights = np.clip(heights, 1.6, 6.0)
     fig = Figure(figsize=(width, float(heights.sum()) + 1.6), layout="constrained")
     side, top = fig.subplots(2, 1, height_ratios=tuple(heights))
-    obstacles = list(scene.obstacles.values()) or None  # as solid sections
+    obstacles = list(scene.placed_obstacles.values()) or None  # as solid sections
     for i, k in enumerate(scene.bodies):
         plot.trajectories(traj, k, ax=side, projection="xz", ground=scene.ground,
-                          title="side view (x-z)", legend=i == 0, flow=scene.flow,
+                          title="side view (x-z)", legend=i == 0, flow=_drawn_flow(scene),
                           targets=obstacles)
         plot.trajectories(traj, k, ax=top, projection="xy", ground=None,
                           title="top view (x-y)" + ("" if to_scale[1] else
                                                     " (y stretched: not to scale)"),
-                          legend=False, flow=scene.flow, targets=obstacles)
+                          legend=False, flow=_drawn_flow(scene), targets=obstacles)
     _limits(side, lo[[0, 2]], hi[[0, 2]], bool(to_scale[0]))
     _limits(top, lo[[0, 1]], hi[[0, 1]], bool(to_scale[1]))
     counts = ", ".join(f"{b.count} {k}" for k, b in scene.bodies.items())
@@ -188,3 +188,13 @@ def shrink_png(path: Path) -> None:
     with Image.open(path) as im:
         small = im.convert("RGB").quantize(256)
     small.save(path, optimize=True)
+
+
+def _drawn_flow(scene):
+    """The flow whose primitives pictures draw as glyphs: with carried groups, the scene's
+    wind (a RiggedFlow, which places them where their rigs are); else the flow itself (a
+    deflecting plane's images are not drawn)."""
+    from ..flow.rigged import RiggedFlow
+
+    wind = scene.wind
+    return wind if isinstance(wind, RiggedFlow) else scene.flow

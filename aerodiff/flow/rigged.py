@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from ..rigs import Rig, carried_by
@@ -67,6 +68,27 @@ class RiggedFlow(AbstractField):
             local = self.rigs[carried[name]].to_local(X, t) if name in carried else X
             total = total + group.potential(jnp.stack(local, -1), t)
         return total
+
+    @property
+    def groups(self):
+        """The flow's groups (in their rigs' coordinates where carried)."""
+        return self.flow.groups
+
+    def placed(self, name: str, points, t, vector: bool = False) -> np.ndarray:
+        """Points (..., 3) of group ``name`` given in its own coordinates, in world
+        coordinates at time ``t`` s (concrete values: what pictures draw); with
+        ``vector=True``, directions (turned, not moved)."""
+        points = np.asarray(points, float)
+        rig_name = self.carried.get(name)
+        if rig_name is None:
+            return points
+        rig = self.rigs[rig_name]
+        if vector:
+            turned = rig.vector_to_world(
+                (jnp.asarray(points[..., 0]), jnp.asarray(points[..., 1]),
+                 jnp.asarray(points[..., 2])), t)
+            return np.stack([np.asarray(c, float) for c in turned], -1)
+        return np.asarray(rig.to_world(jnp.asarray(points), t), float)
 
     def speed_bound(self) -> float:
         """As :meth:`Flow.speed_bound`: a rigid motion keeps every speed."""

@@ -27,7 +27,7 @@ from ._axes import (
 )
 from ._outcomes import MET_COLOUR, UNMET_COLOUR, BodyOutcome, as_items, body_outcome
 from .leaf_meshes import LIGHT, add_leaf_collection, leaf_polygons
-from .outlines import regions
+from .outlines import OBSTACLE_COLOUR, draw_obstacle, regions, rig_paths, rigs_of
 
 
 def animate(traj: Trajectory, group: str, path, *, fps: float = 24, frames=None,
@@ -80,10 +80,12 @@ def animate(traj: Trajectory, group: str, path, *, fps: float = 24, frames=None,
         raise ValueError(f"animate: fps must be positive, got {fps!r}")
     exe = _ffmpeg_exe() if suffix == ".mp4" else None
     shots = _shots(traj, group, frames, triangles)
-    fig, ax = _figure(shots, projection, size, dpi, ground, targets, legend)
+    still, moving = _split_moving(targets)
+    fig, ax = _figure(shots, projection, size, dpi, ground, still, legend, traj, moving)
     outcome = body_outcome(targets, traj, group)
     drawer = _Drawer(ax, shots, projection, group, color, light,
-                     _leaf_scale(ax, shots, projection, scale, min_leaf_px), trail, outcome)
+                     _leaf_scale(ax, shots, projection, scale, min_leaf_px), trail, outcome,
+                     moving)
     if legend:
         drawer.legend(drawer.scale)
     if projection != "3d":
@@ -131,10 +133,28 @@ def _shots(traj: Trajectory, group: str, frames, triangles) -> _Shots:
     return _Shots(at, resample(pos), resample(cen), tris, pos.reshape(-1, 3))
 
 
-def _figure(shots: _Shots, projection: str, size, dpi: int, ground, targets, legend: bool):
+def _split_moving(targets) -> tuple[list, dict]:
+    """The targets and still obstacles (drawn once), and the obstacles that move (a
+    Track's or a rig's: drawn at every frame's time) by name."""
+    from ..obstacles import AbstractObstacle
+
+    named = targets.items() if isinstance(targets, dict) else \
+        ((None, item) for item in as_items(targets))
+    still, moving = [], {}
+    for name, item in named:
+        if isinstance(item, AbstractObstacle) and item.moves:
+            moving[name or type(getattr(item, "obstacle", item)).__name__] = item
+        else:
+            still.append(item)
+    return still, moving
+
+
+def _figure(shots: _Shots, projection: str, size, dpi: int, ground, targets, legend: bool,
+            traj: Trajectory | None = None, moving=None):
     """A pyplot-free figure of ``size`` (inches, even pixels) with fixed limits round the
-    action (:func:`_action_box`), the ground and the targets; a 2D view's Axes placed with
-    fixed margins (inches: the labels, the title, the legend's column on the right)."""
+    action (:func:`_action_box`), the ground, the targets and the rigs' paths; a 2D view's
+    Axes placed with fixed margins (inches: the labels, the title, the legend's column on
+    the right)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -150,13 +170,20 @@ def _figure(shots: _Shots, projection: str, size, dpi: int, ground, targets, leg
         ax = fig.add_axes((left / w, bottom / h, 1 - (left + right) / w,
                            1 - (bottom + top) / h))
     draw_ground(ax, ground, projection, shots.everything)
-    if targets is not None:
-        regions(targets, ax, projection=projection, labels=projection != "3d")
+    rigs = {} if traj is None else rigs_of(traj)
+    if targets:
+        regions(targets, ax, projection=projection, labels=projection != "3d", rigs=rigs)
+    if traj is not None:
+        rig_paths(traj, ax, projection)
+    for name in moving or ():  # drawn frame by frame; the legend's entry once
+        ax.plot(*([] for _ in range(3 if projection == "3d" else 2)), ls="", marker="s",
+                color=OBSTACLE_COLOUR, alpha=0.6, label=f"{name} (obstacle, moving)")
     label_axes(ax, projection)
+    framed = list(targets or []) + list((moving or {}).values())
     if projection == "3d":
         equal_3d(ax, shots.everything)
     else:
-        _restore_limits(ax, projection, shots, targets)
+        _restore_limits(ax, projection, shots, framed)
     return fig, ax
 
 
@@ -254,12 +281,13 @@ class _Drawer:
 
     def __init__(self, ax, shots: _Shots, projection: str, group: str, color, light,
                  scale: float, trail: bool, outcome: BodyOutcome | None = None,
-                 ):
+                 moving: dict | None = None):
         from matplotlib.colors import to_rgba
 
         self.ax, self.shots, self.projection, self.group = ax, shots, projection, group
         self.color, self.light, self.scale = color, light, scale
         self.outcome = outcome
+        self.moving = dict(moving or {})
         n_bodies = shots.centroids.shape[1]
         if outcome is None:
             self.rgbs = np.tile(np.asarray(to_rgba(color)), (n_bodies, 1))
@@ -311,6 +339,10 @@ class _Drawer:
             artist.remove()
         self.drawn.clear()
         s = self.shots
+        for k, obstacle in enumerate(self.moving.values()):
+            self.drawn += draw_obstacle(self.ax, obstacle, self.projection,
+                                         f"frame:{n}:obstacle:{k}", OBSTACLE_COLOUR, 0.6,
+                                         "_nolegend_", t=float(s.times[n]))
         groups = self._colour_groups()
         if s.triangles is not None:
             for k, (members, rgb) in enumerate(groups):

@@ -74,6 +74,9 @@ def draw_glyphs(ax, flow: Flow, frame: PlaneFrame, points: list[PrimitivePoint],
     for name, g in flow.groups.items():
         if isinstance(g, Uniform):
             velocity = np.asarray(evaluate(g.velocity, t), float)
+            placed = getattr(flow, "placed", None)  # a RiggedFlow: a carried fan turns
+            if placed is not None:
+                velocity = placed(name, velocity, t, vector=True)
             _uniform_glyph(ax, name, velocity, frame, extent, r, corner)
             corner += 1
     for point in points:

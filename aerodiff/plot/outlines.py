@@ -77,7 +77,7 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
     for i, item in enumerate(items):
         if isinstance(item, AbstractObstacle):
             name = names[i] or type(item).__name__
-            _draw_obstacle(ax, item, projection, f"region:{i}:obstacle", color or OBSTACLE_COLOUR,
+            draw_obstacle(ax, item, projection, f"region:{i}:obstacle", color or OBSTACLE_COLOUR,
                            min(1.0, 3 * alpha), legend=f"{name} (obstacle)")
             extent = item.extent()
             if labels and extent is not None:
@@ -283,9 +283,11 @@ def _disk_rim_and_normal(ax, region: Disk, idx, gid, color, lw=1.4):
                                  gid=gid, zorder=3))
 
 
-def _section(obstacle: AbstractObstacle, axes: tuple[int, int], lo, hi, n: int = _SECTION_GRID):
+def _section(obstacle: AbstractObstacle, axes: tuple[int, int], lo, hi, n: int = _SECTION_GRID,
+             t: float = 0.0):
     """The grid (U, V, each (n, n)) of the plane spanned by coordinates ``axes`` through the
-    middle of the box lo..hi (3,), and the obstacle's signed distance on it (n, n)."""
+    middle of the box lo..hi (3,), and the obstacle's signed distance on it (n, n) at time
+    ``t`` s."""
     import equinox as eqx
 
     i, j = axes
@@ -294,7 +296,8 @@ def _section(obstacle: AbstractObstacle, axes: tuple[int, int], lo, hi, n: int =
     uu, ww = np.meshgrid(u, w)
     pts = np.empty((n, n, 3))
     pts[..., i], pts[..., j], pts[..., k] = uu, ww, 0.5 * (lo[k] + hi[k])
-    d = eqx.filter_jit(obstacle.signed_distance)(jnp.asarray(pts, jnp.float32))
+    d = eqx.filter_jit(obstacle.signed_distance)(jnp.asarray(pts, jnp.float32),
+                                                 jnp.asarray(t, jnp.float32))
     return uu, ww, np.asarray(d, float)
 
 
@@ -313,36 +316,40 @@ def _obstacle_box(ax, obstacle: AbstractObstacle, projection: str):
     return lo - pad, hi + pad
 
 
-def _draw_obstacle(ax, obstacle: AbstractObstacle, projection, gid, color, alpha, legend):
-    """The solid's section through its middle: filled in 2D, its outline in 3D."""
+def draw_obstacle(ax, obstacle: AbstractObstacle, projection, gid, color, alpha, legend,
+                   t: float = 0.0) -> list:
+    """The solid's section through its middle at time ``t`` s: filled in 2D, its outline in
+    3D; the artists drawn."""
     import contourpy
 
     lo, hi = _obstacle_box(ax, obstacle, projection)
+    artists = []
     if projection == "3d":
         first = True
         for axes in ((0, 2), (1, 2), (0, 1)):
-            uu, ww, d = _section(obstacle, axes, lo, hi, n=64)
+            uu, ww, d = _section(obstacle, axes, lo, hi, n=64, t=t)
             (k,) = {0, 1, 2} - set(axes)
             for line in contourpy.contour_generator(uu, ww, d).lines(0.0):
                 line = np.asarray(line, float)
                 xyz = np.empty((len(line), 3))
                 xyz[:, axes[0]], xyz[:, axes[1]] = line[:, 0], line[:, 1]
                 xyz[:, k] = 0.5 * (lo[k] + hi[k])
-                ax.plot(xyz[:, 0], xyz[:, 1], xyz[:, 2], color=color, lw=1.0, gid=gid,
-                        label=legend if first else "_nolegend_")
+                artists += ax.plot(xyz[:, 0], xyz[:, 1], xyz[:, 2], color=color, lw=1.0,
+                                   gid=gid, label=legend if first else "_nolegend_")
                 first = False
-        return
+        return artists
     from matplotlib.patches import PathPatch
     from matplotlib.path import Path as MplPath
 
-    uu, ww, d = _section(obstacle, PROJECTIONS[projection], lo, hi)
+    uu, ww, d = _section(obstacle, PROJECTIONS[projection], lo, hi, t=t)
     gen = contourpy.contour_generator(uu, ww, d, fill_type="OuterCode")
     first = True
     for points, codes in zip(*gen.filled(-np.inf, 0.0), strict=True):  # codes keep holes
-        ax.add_patch(PathPatch(MplPath(points, codes), facecolor=color, edgecolor=color,
-                               alpha=alpha, lw=0.8, gid=gid, zorder=2,
-                               label=legend if first else "_nolegend_"))
+        artists.append(ax.add_patch(PathPatch(
+            MplPath(points, codes), facecolor=color, edgecolor=color, alpha=alpha, lw=0.8,
+            gid=gid, zorder=2, label=legend if first else "_nolegend_")))
         first = False
+    return artists
 
 
 def _draw_path(ax, path: Path, projection, gid, color, labels):
@@ -387,13 +394,20 @@ def rigs_of(traj) -> dict:
 
 
 def rig_paths(traj, ax, projection: str) -> list:
-    """Draw each rig's path over the saved frames (``traj.rigs``): a dashed line from an
-    open square at the first frame to a filled one at the last, with its heading there as
-    a tick, labelled ``"rig <name>"``; the legend handles."""
+    """Draw each rig's path over the saved frames (``traj.rigs``, see
+    :func:`draw_rig_paths`); the legend handles."""
+    return draw_rig_paths(ax, {name: (p.positions, p.headings)
+                               for name, p in getattr(traj, "rigs", {}).items()}, projection)
+
+
+def draw_rig_paths(ax, paths: dict, projection: str) -> list:
+    """Draw rig paths, ``{name: (positions (F, 3) m, headings (F,) rad)}``: a dashed line
+    from an open square at the first pose to a filled one at the last, with the last
+    heading as a tick in the top view, labelled ``"rig <name>"``; the legend handles."""
     handles = []
     idx = PROJECTIONS[projection]
-    for name, path in getattr(traj, "rigs", {}).items():
-        p = np.asarray(path.positions, float)
+    for name, (positions, headings) in paths.items():
+        p = np.asarray(positions, float)
         coords = [p[:, i] for i in idx]
         (line,) = ax.plot(*coords, ls="--", lw=1.3, color=RIG_COLOUR, gid=f"rig:{name}",
                           label=f"rig {name}", zorder=4)
@@ -402,7 +416,7 @@ def rig_paths(traj, ax, projection: str) -> list:
         ax.plot(*[c[-1:] for c in coords], ls="", marker="s", color=RIG_COLOUR, ms=6,
                 gid=f"rig:{name}:end", zorder=4)
         if projection == "xy" and len(p):
-            psi = float(np.asarray(path.headings)[-1])
+            psi = float(np.asarray(headings)[-1])
             span = max(float(np.ptp(p[:, :2], axis=0).max()), 0.2)
             tip = p[-1, :2] + 0.15 * span * np.array([np.cos(psi), np.sin(psi)])
             ax.plot([p[-1, 0], tip[0]], [p[-1, 1], tip[1]], color=RIG_COLOUR, lw=1.6,

@@ -183,6 +183,7 @@ def test_the_parsers_scene_table_is_the_registry():
 
     assert list(_parser.SCENE_NAMES) == scenes.names()
     assert [n for n in scenes.names() if _main.takes_body(n)] == list(_parser.WITH_BODY)
+    assert [n for n in scenes.names() if _main.takes_solid(n)] == list(_parser.WITH_SOLID)
 
 
 def test_lazy_names_are_the_type_checkers_names():

@@ -12,7 +12,8 @@ from .test_cli import run
 
 
 @pytest.mark.parametrize("name, size", [("cyclone_bin", {"seed": 2}),  # leaves: a recipe
-                                        ("slide", {"body": "particles"})])  # stored explicitly
+                                        ("slide", {"body": "particles"}),  # stored explicitly
+                                        ("cyclone_bin", {"body": "particles", "solid": True})])
 def test_save_toml_writes_the_problem_and_solves_nothing(name, size, tmp_path, monkeypatch):
     """The file loads back to the built-in problem at the same size; nothing else is
     written, and the command says where the file is and how to solve it."""
@@ -20,7 +21,7 @@ def test_save_toml_writes_the_problem_and_solves_nothing(name, size, tmp_path, m
     path = tmp_path / "sub" / f"{name}.toml"
     argv = ["demo", name, "--small", "--save-toml", str(path)]
     for key, value in size.items():
-        argv += [f"--{key}", str(value)]
+        argv += [f"--{key}"] if value is True else [f"--{key}", str(value)]
     status, stdout, stderr = run(argv)
     assert status == 0, stdout + stderr
     assert f"wrote {path}" in stdout and f"aerodiff solve {path}" in stdout
@@ -34,6 +35,8 @@ def test_save_toml_writes_the_problem_and_solves_nothing(name, size, tmp_path, m
 @pytest.mark.parametrize("argv, message", [
     (["demo", "leaves", "--save-toml", "x.toml"], "the scene 'leaves' is not a design problem"),
     (["demo", "path", "--save-toml", "."], "is a folder"),
+    (["demo", "path", "--solid", "--save-toml", "x.toml"],
+     "--solid: the scene 'path' has no obstacle to make solid"),
 ])
 def test_save_toml_refuses_what_it_cannot_write_without_jax(argv, message, tmp_path):
     """A forward scene or a folder is refused at parsing (status 2), before JAX is imported."""

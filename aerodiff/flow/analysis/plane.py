@@ -149,15 +149,20 @@ def primitive_points(flow: Flow, frame: PlaneFrame, t: float) -> list[PrimitiveP
     primitive at its centre. Uniform flows have no position and are left out."""
     n = frame.normal
     out = []
+    placed = getattr(flow, "placed", None)  # a RiggedFlow: carried groups where rigs put them
     for name, g in flow.groups.items():
         if isinstance(g, AbstractLinePrimitive):
             c, a, _ = (np.asarray(v, float) for v in g.line_geometry(t))
+            if placed is not None:
+                c, a = placed(name, c, t), placed(name, a, t, vector=True)
             for k in range(c.shape[0]):
                 an = a[k] @ n
                 p = c[k] + ((frame.base - c[k]) @ n) / an * a[k] if abs(an) > 0.3 else c[k]
                 out.append(PrimitivePoint(name, k, g, p))
         elif isinstance(g, PointSource | PointDoublet):
             c = np.asarray(evaluate(g.centre, t), float)
+            if placed is not None:
+                c = placed(name, c, t)
             out.extend(PrimitivePoint(name, k, g, c[k]) for k in range(c.shape[0]))
     return out
 
