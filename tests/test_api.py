@@ -30,7 +30,7 @@ SIGNATURES = {
     'aerodiff.Avoid': (
         "(bodies: 'str', region: 'AbstractRegion', *, indices: 'Sequence[int] |"
         " None' = None, margin: 'float' = 0.0, weight: 'float' = 1.0, name: "
-        "'str | None' = None)"
+        "'str | None' = None, rig: 'str | None' = None)"
     ),
     'aerodiff.Bin': (
         "(centre, radius, height, thickness=0.04, floor=None, shape: 'str' = "

@@ -237,7 +237,7 @@ def test_the_animation_moves_a_carried_bin(tmp_path):
     still, moving = animation._split_moving(scene.placed_obstacles)
     assert not still and list(moving) == ["bin"]
     shots = animation._shots(traj, "p", None, None)
-    fig, ax = animation._figure(shots, "xz", (6, 4), 50, None, still, True, traj, moving)
+    _, ax = animation._figure(shots, "xz", (6, 4), 50, None, still, True, traj, moving)
     drawer = animation._Drawer(ax, shots, "xz", "p", "k", None, 1.0, False, None, moving)
     spans = []
     for n in (0, len(shots.times) - 1):
@@ -249,3 +249,22 @@ def test_the_animation_moves_a_carried_bin(tmp_path):
     path = animation.animate(traj, "p", tmp_path / "a.gif", frames=3,
                              targets=scene.placed_obstacles)
     assert path.stat().st_size > 0
+
+
+def test_a_mouth_and_a_keep_out_zone_ride_on_a_rig():
+    """Regions in a rig's coordinates: two particles fall from 1 m; the one above the rig's
+    origin passes the mouth there (and stays out of nothing), the other, above the world's
+    origin, does neither."""
+    rig = ad.Rig([2.0, 0.0, 0.0], heading=0.7)
+    body = ad.Particles(jnp.array([[2.0, 0.0, 1.0], [0.0, 0.0, 1.0]]))
+    scene = ad.Scene(ad.Flow(), {"p": body}, rigs={"cart": rig})
+    mouth = ad.Capture("p", ad.Disk([0.0, 0.0, 0.5], [0.0, 0.0, 1.0], 0.3), by=0.6,
+                       rig="cart")
+    zone = ad.Avoid("p", ad.Box([-0.2, -0.2, 0.0], [0.2, 0.2, 0.6]), rig="cart")
+    for target in (mouth, zone):
+        target.validate(scene, 0.6)
+    traj = ad.simulate(scene, 0.6, 1 / 100, save_every=2)
+    np.testing.assert_array_equal(np.asarray(mouth.met(traj)), [True, False])
+    np.testing.assert_array_equal(np.asarray(zone.met(traj)), [False, True])
+    with pytest.raises(ValueError, match="not a rig of the scene"):
+        ad.Avoid("p", ad.Box([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]), rig="x").validate(scene, 0.6)

@@ -510,9 +510,10 @@ class Capture(AbstractTarget):
         entry_penalty: for a mouth, the weight (>= 0, dimensionless) of the depth below the
             mouth at which a body went into the bin through its wall; 0 (default): no such
             term.
-        rig: for a :class:`~aerodiff.Bin`, the name of the scene's rig that carries it (the
-            target then reads where the rig put the bin at each frame, and follows a solve
-            that frees the rig); None (default) for a bin on no rig.
+        rig: the name of the scene's rig whose coordinates ``region`` is written in (a
+            :class:`~aerodiff.Bin`: the rig that carries it; a Disk: the mouth of a bin that
+            rides on it): the target reads where the rig was at each frame, and follows a
+            solve that frees the rig; None (default): world coordinates.
         margin: m (>= 0, less than a mouth's radius): how far inside the goal the residual
             asks bodies to be: for a mouth, the residual (and :meth:`met_with_margin`, by
             which solve() ranks designs) sees a disk of radius ``radius - margin``; for a
@@ -590,9 +591,9 @@ class Capture(AbstractTarget):
         self.entry_penalty = _check_number(f"Capture({bodies})", "entry_penalty",
                                            entry_penalty, minimum=0.0)
         self.margin = _check_number(f"Capture({bodies})", "margin", margin, minimum=0.0)
-        if rig is not None and (not isinstance(rig, str) or not isinstance(self.region, Bin)):
-            raise ValueError(f"Capture({bodies}): rig = {rig!r} must be the name of the rig "
-                             "that carries the region, which must then be a Bin")
+        if rig is not None and not isinstance(rig, str):
+            raise ValueError(f"Capture({bodies}): rig = {rig!r} must be the name of the "
+                             "scene's rig whose coordinates the region is written in")
         self.rig = rig
         if isinstance(self.region, Disk | Bin) and is_concrete(self.region.radius) and \
                 np.float32(self.margin) >= np.asarray(self.region.radius, np.float32):
@@ -604,18 +605,24 @@ class Capture(AbstractTarget):
         Disk, a :class:`~aerodiff.Bin`'s mouth (where the bin is at ``by``) for a bin, None
         for a volume. A bin on a rig needs the scene's ``rigs`` (``scene.rigs``)."""
         if isinstance(self.region, Disk):
-            return self.region
-        if not isinstance(self.region, Bin):
+            local = self.region
+        elif isinstance(self.region, Bin):
+            local, there = self.region.mouth(), self.region.at(self.by)
+            assert isinstance(there, Bin)
+            local = Disk(centre=local.centre + jnp.asarray(there.centre), normal=local.normal,
+                         radius=local.radius)
+        else:
             return None
-        local, there = self.region.mouth(), self.region.at(self.by)
-        assert isinstance(there, Bin)
-        centre = local.centre + jnp.asarray(there.centre)
-        if self.rig is not None:
-            if rigs is None or self.rig not in rigs:
-                raise ValueError(f"{self.label}: the bin rides on rig {self.rig!r}; pass the "
-                                 "scene's rigs to mouth(rigs) to place its mouth")
-            centre = rigs[self.rig].to_world(centre, self.by)
-        return Disk(centre=centre, normal=local.normal, radius=local.radius)
+        if self.rig is None:
+            return local
+        if rigs is None or self.rig not in rigs:
+            raise ValueError(f"{self.label}: the mouth rides on rig {self.rig!r}; pass the "
+                             "scene's rigs to mouth(rigs) to place it")
+        rig = rigs[self.rig]
+        n = jnp.asarray(local.normal)
+        turned = jnp.stack(rig.vector_to_world((n[0], n[1], n[2]), self.by))
+        return Disk(centre=rig.to_world(local.centre, self.by), normal=turned,
+                    radius=local.radius)
 
     def _kind_label(self) -> str:
         region = _region_name(self.region)
@@ -636,9 +643,9 @@ class Capture(AbstractTarget):
             )
 
     def residuals(self, traj: Trajectory) -> Float[Array, " B"]:
-        c = self._centroids(traj)
+        c = _in_rig_frame(self.rig, traj, self._centroids(traj))
         if isinstance(self.region, Bin):
-            c = _in_bin_frame(self.region, self.rig, traj, c)
+            c = _in_bin_frame(self.region, traj, c)
             mouth = self.region.mouth()
             segments = _segments_to(traj.times, c, self.by)
             a, b, valid = segments
@@ -669,10 +676,8 @@ class Capture(AbstractTarget):
                                  f"{carried[mine[0]]!r}: pass rig={carried[mine[0]]!r} so that "
                                  "the target follows it")
             return
-        if self.rig not in rigs:
-            raise ValueError(f"{self.label}: rig = {self.rig!r} is not a rig of the scene; "
-                             f"its rigs are {sorted(rigs)}")
-        if not any(carried[name] == self.rig for name in mine):
+        _check_rig_name(self.label, self.rig, scene)
+        if isinstance(self.region, Bin) and not any(carried[name] == self.rig for name in mine):
             raise ValueError(f"{self.label}: rig {self.rig!r} carries no obstacle equal to "
                              "this target's bin; pass the bin it carries "
                              "(scene.obstacles[name])")
@@ -703,9 +708,9 @@ class Capture(AbstractTarget):
         return self._met(traj, self.margin)
 
     def _met(self, traj: Trajectory, margin: float) -> Bool[Array, " B"]:
-        c = self._centroids(traj)
+        c = _in_rig_frame(self.rig, traj, self._centroids(traj))
         if isinstance(self.region, Bin):
-            x = interpolate(traj.times, _in_bin_frame(self.region, self.rig, traj, c), self.by)
+            x = interpolate(traj.times, _in_bin_frame(self.region, traj, c), self.by)
             cavity = self.region.cavity()
             return cavity.signed_distance(x) <= -margin if margin else cavity.contains(x)
         if not isinstance(self.region, Disk):
@@ -718,22 +723,36 @@ class Capture(AbstractTarget):
         return jnp.any(_capturing(disk, a, b, valid, was_inside), axis=0)
 
 
+def _check_rig_name(label: str, rig: str | None, scene) -> None:
+    """A target's ``rig`` is None or one of the scene's rigs."""
+    rigs = getattr(scene, "rigs", {})
+    if rig is not None and rig not in rigs:
+        raise ValueError(f"{label}: rig = {rig!r} is not a rig of the scene; its rigs are "
+                         f"{sorted(rigs)}")
+
+
 def _same(a, b) -> bool:
     """Whether two obstacles are the same object or equal in every leaf."""
     return a is b or bool(eqx.tree_equal(a, b))
 
 
-def _in_bin_frame(bin_: Bin, rig: str | None, traj: Trajectory, c: Float[Array, "F B 3"]
+def _in_rig_frame(rig: str | None, traj: Trajectory, c: Float[Array, "F B 3"]
                   ) -> Float[Array, "F B 3"]:
-    """World centroids (F, B, 3) in the bin's frame at each frame's time: in the rig's
-    coordinates first when ``rig`` carries the bin, then relative to its ``centre`` (a Track
+    """World centroids (F, B, 3) in the coordinates of the scene's rig ``rig`` at each
+    frame (from ``traj.rigs``); as they are for None."""
+    if rig is None:
+        return c
+    path = traj.rigs[rig]
+    c = c - path.positions[:, None, :]
+    cos, sin = (f(path.headings)[:, None] for f in (jnp.cos, jnp.sin))
+    return jnp.stack([cos * c[..., 0] + sin * c[..., 1], cos * c[..., 1] - sin * c[..., 0],
+                      c[..., 2]], -1)
+
+
+def _in_bin_frame(bin_: Bin, traj: Trajectory, c: Float[Array, "F B 3"]
+                  ) -> Float[Array, "F B 3"]:
+    """Centroids (F, B, 3) relative to the bin's ``centre`` at each frame's time (a Track
     of it carries the mouth and cavity along)."""
-    if rig is not None:
-        path = traj.rigs[rig]
-        c = c - path.positions[:, None, :]
-        cos, sin = (f(path.headings)[:, None] for f in (jnp.cos, jnp.sin))
-        c = jnp.stack([cos * c[..., 0] + sin * c[..., 1], cos * c[..., 1] - sin * c[..., 0],
-                       c[..., 2]], -1)
     return c - bin_.centres(traj.times)[:, None, :]
 
 
@@ -748,6 +767,9 @@ class Avoid(AbstractTarget):
         margin: m, the clearance the residual asks for (>= 0).
         weight: factor on the residuals.
         name: what the target is (e.g. "mouth"), heading its label; None for none.
+        rig: the name of the scene's rig whose coordinates ``region`` is written in (the air
+            beside a bin that rides on it), read at each frame; None (default): world
+            coordinates.
 
     Residuals (F * B): ``weight * smooth_hinge(margin - signed_distance) / sqrt(F)`` at every
     saved frame (their squared sum is the mean over frames). Met: no frame inside the region
@@ -762,21 +784,28 @@ class Avoid(AbstractTarget):
     margin: float = eqx.field(static=True)
     weight: float = eqx.field(static=True)
     name: str | None = eqx.field(static=True)
+    rig: str | None = eqx.field(static=True)
 
     def __init__(self, bodies: str, region: AbstractRegion, *,
                  indices: Sequence[int] | None = None, margin: float = 0.0,
-                 weight: float = 1.0, name: str | None = None):
+                 weight: float = 1.0, name: str | None = None, rig: str | None = None):
         self.bodies, self.indices, self.weight, self.name = _check_common(
             "Avoid", bodies, indices, weight, name)
         self.region = _check_region("Avoid", bodies, region)
         self.margin = _check_number(f"Avoid({bodies})", "margin", margin, minimum=0.0)
+        if rig is not None and not isinstance(rig, str):
+            raise ValueError(f"Avoid({bodies}): rig = {rig!r} must be the name of the "
+                             "scene's rig whose coordinates the region is written in")
+        self.rig = rig
 
     def _kind_label(self) -> str:
         margin = f", margin={self.margin} m" if self.margin else ""
-        return f"Avoid({self._group_text()}, {_region_name(self.region)}{margin})"
+        rig = f", rig={self.rig!r}" if self.rig else ""
+        return f"Avoid({self._group_text()}, {_region_name(self.region)}{margin}{rig})"
 
     def validate(self, scene, t1: float) -> None:
         super().validate(scene, t1)
+        _check_rig_name(self.label, self.rig, scene)
         flat = isinstance(self.region, Disk) or bool(_flat_box_axes(self.region))
         if flat and self.margin <= 0:
             raise ValueError(
@@ -785,12 +814,13 @@ class Avoid(AbstractTarget):
             )
 
     def residuals(self, traj: Trajectory) -> Float[Array, " R"]:
-        sd = self.region.signed_distance(self._centroids(traj))  # (F, B)
+        c = _in_rig_frame(self.rig, traj, self._centroids(traj))
+        sd = self.region.signed_distance(c)  # (F, B)
         scale = _frame_rms_scale(traj.times)
         return self.weight * (scale[:, None] * smooth_hinge(self.margin - sd)).ravel()
 
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
-        c = self._centroids(traj)
+        c = _in_rig_frame(self.rig, traj, self._centroids(traj))
         inside = jnp.any(self.region.contains(c), axis=0)
         if isinstance(self.region, Disk):
             a, b, _ = _segments_to(traj.times, c, None)

@@ -102,6 +102,8 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
                             f"got {type(item).__name__}")
         c = color or _TARGET_COLOURS.get(kind, "tab:green")
         gid = f"region:{i}:{kind}"
+        if isinstance(item, Avoid) and item.rig is not None:
+            continue  # a zone that moves with a rig has no one place to draw
         if isinstance(item, Avoid):
             legend = "_nolegend_" if avoid_labelled else "keep out"
             avoid_labelled = True
