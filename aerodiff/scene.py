@@ -6,9 +6,10 @@ import keyword
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
 
-from ._checks import as_float_array
+from ._checks import as_float_array, brief, is_concrete
 from .body.base import AbstractBody
 from .body.contact import Ground
 from .flow.field import Flow
@@ -30,6 +31,13 @@ class Scene(eqx.Module):
             ``{"bin": Bin(...), "slide": MeshObstacle(...)}``; default none.
         rigs: named :class:`~aerodiff.Rig` frames that move flow groups and obstacles
             (``Rig(track, carries=("flow.cyclone", "obstacles.bin"))``); default none.
+        births: emission: ``{group: times}``, a birth time in s (>= 0) per body of the
+            group (B,), or one for all; default none (every body from t = 0). Before its
+            birth a body waits where it starts (its emitter): it feels nothing and does not
+            move, and targets do not see it (a timed target before a selected body's birth
+            is refused; :class:`~aerodiff.Avoid` skips its frames before it). Birth times
+            are fixed, not free parameters: a release is a step in time, whose derivative
+            is zero wherever it is defined.
 
     The wind the bodies feel is :attr:`wind`: the flow, its carried groups where their rigs
     put them, deflected by a ground or plane made with ``deflect=True``. The solids they
@@ -42,11 +50,13 @@ class Scene(eqx.Module):
     gravity: Float[Array, "3"]
     obstacles: dict[str, AbstractObstacle]
     rigs: dict[str, Rig]
+    births: dict[str, Float[Array, " B"]]
 
     def __init__(self, flow: Flow, bodies: dict[str, AbstractBody], ground: Ground | None = None,
                  gravity=(0.0, 0.0, -9.81),
                  obstacles: dict[str, AbstractObstacle] | None = None,
-                 rigs: dict[str, Rig] | None = None):
+                 rigs: dict[str, Rig] | None = None,
+                 births: dict[str, ArrayLike] | None = None):
         if not isinstance(flow, Flow):
             raise TypeError(f"Scene.flow must be an aerodiff.Flow, got {type(flow).__name__}")
         if not isinstance(bodies, dict) or not bodies:
@@ -81,6 +91,7 @@ class Scene(eqx.Module):
         self.gravity = as_float_array("Scene.gravity", gravity, (3,))
         self.obstacles = dict(obstacles)
         self.rigs = _checked_rigs(rigs, self.flow, self.obstacles)
+        self.births = _checked_births(births, self.bodies)
         # a flow no plane can mirror: named now
         wind_of(self.flow, self.ground, self.obstacles, self.rigs)
 
@@ -104,6 +115,32 @@ class Scene(eqx.Module):
         except KeyError:
             groups = sorted(self.bodies)
             raise KeyError(f"no body group {name!r}; the groups are {groups}") from None
+
+
+def _checked_births(births, bodies: dict[str, AbstractBody]) -> dict[str, Array]:
+    """``births`` as ``{group: (B,) times}``: named groups, one finite time >= 0 per body."""
+    births = {} if births is None else births
+    if not isinstance(births, dict):
+        raise TypeError("Scene.births must be a dict of birth times by body group, e.g. "
+                        f"{{'leaves': np.linspace(0, 2, 100)}}, got {type(births).__name__}")
+    out = {}
+    for name, times in births.items():
+        if name not in bodies:
+            raise ValueError(f"Scene.births[{name!r}]: not a body group of the scene; the "
+                             f"groups are {sorted(bodies)}")
+        n = bodies[name].count
+        t = as_float_array(f"Scene.births[{name!r}]", times)
+        if t.ndim == 0:
+            t = jnp.full((n,), t)
+        if t.shape != (n,):
+            raise ValueError(f"Scene.births[{name!r}] must give one time per body, shape "
+                             f"({n},) (or one number for all), got {tuple(t.shape)}")
+        if is_concrete(t) and not bool(np.all(np.isfinite(np.asarray(t)) &
+                                              (np.asarray(t) >= 0))):
+            raise ValueError(f"Scene.births[{name!r}] must be finite times >= 0 s, got "
+                             f"{brief(t)}")
+        out[name] = t
+    return out
 
 
 def _checked_rigs(rigs, flow: Flow, obstacles: dict[str, AbstractObstacle]) -> dict[str, Rig]:

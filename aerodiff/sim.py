@@ -57,12 +57,14 @@ class BodyTrajectory(eqx.Module):
         velocities: (F, *S, 3) m/s.
         centroids: (F, B, 3) m, per body (particle positions, leaf centres of mass).
         orientations: (F, L, 4) unit quaternions (w, x, y, z) of leaves; None for particles.
+        births: (B,) s, each body's birth time (``Scene.births``); None: all from t = 0.
     """
 
     positions: Float[Array, "F ... 3"]
     velocities: Float[Array, "F ... 3"]
     centroids: Float[Array, "F B 3"]
     orientations: Float[Array, "F B 4"] | None = None
+    births: Float[Array, " B"] | None = None
 
 
 class RigTrajectory(eqx.Module):
@@ -177,6 +179,7 @@ def _as_one_vector(tree):
 @eqx.filter_jit
 def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint: str):
     traced("simulate")
+    births = scene.births
     flat_params, rebuild = _as_one_vector(
         (scene.flow, scene.ground, scene.gravity, scene.obstacles, scene.rigs))
 
@@ -200,7 +203,13 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
                 a = tuple(p + q for p, q in zip(a, obstacle.accelerations(xs, vs, h, t),
                                                 strict=True))
             v_new = body.velocity_update(xs, vs, a, h)
-            new[name] = (tuple(xs[j] + h * v_new[j] for j in range(3)), v_new)
+            x_new = tuple(xs[j] + h * v_new[j] for j in range(3))
+            if name in births:  # a body waits where it starts until its birth
+                born = births[name] <= t
+                born = born.reshape(born.shape + (1,) * (jnp.ndim(xs[0]) - 1))
+                v_new = tuple(jnp.where(born, a, b) for a, b in zip(v_new, vs, strict=True))
+                x_new = tuple(jnp.where(born, a, b) for a, b in zip(x_new, xs, strict=True))
+            new[name] = (x_new, v_new)
         return i + 1, new
 
     # Every checkpoint below is the body of a scan, where the recomputation cannot be merged
@@ -234,7 +243,7 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
     bodies = {}
     for name, body in scene.bodies.items():
         x, v = (jnp.stack(c, axis=1) for c in states[name])  # (F, 3, *S)
-        bodies[name] = BodyTrajectory(**body.frames(x, v))
+        bodies[name] = BodyTrajectory(**body.frames(x, v), births=births.get(name))
     result = RESULTS.where(jnp.all(finite), RESULTS.successful, RESULTS.nonfinite)
     rigs = {name: RigTrajectory(*rig.path(times)) for name, rig in scene.rigs.items()}
     return Trajectory(times, bodies, finite, result, rigs)

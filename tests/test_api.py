@@ -133,7 +133,8 @@ SIGNATURES = {
     'aerodiff.Scene': (
         "(flow: 'Flow', bodies: 'dict[str, AbstractBody]', ground: 'Ground | "
         "None' = None, gravity=(0.0, 0.0, -9.81), obstacles: 'dict[str, "
-        "AbstractObstacle] | None' = None, rigs: 'dict[str, Rig] | None' = None)"
+        "AbstractObstacle] | None' = None, rigs: 'dict[str, Rig] | None' = None, births: "
+        "'dict[str, ArrayLike] | None' = None)"
     ),
     'aerodiff.Rig': (
         "(position: 'ArrayLike | Sequence[float] | Track' = (0.0, 0.0, 0.0), heading: "

@@ -104,6 +104,10 @@ class Catalogue:
         if not isinstance(name, str):
             raise TypeError(f"free: parameter names must be strings, got {name!r}")
         canonical = self.aliases.get(name, name)
+        if name == "births" or name.startswith("births."):
+            raise ValueError(f"free: {name}: birth times are fixed, not parameters: a body's "
+                             "release is a step in time, whose derivative is zero wherever "
+                             "it is defined (Scene.births)")
         if canonical in self.leaves:
             return canonical
         for fixed, reason in self.nones.items():

@@ -262,6 +262,32 @@ class AbstractTarget(eqx.Module):
                     f"{self.label}: indices {bad} are out of range for body group "
                     f"{self.bodies!r} of {n} bodies (valid: 0 to {n - 1})"
                 )
+        self._check_born(scene)
+
+    def _first_time(self) -> float | None:
+        """The earliest time (s) at which the target reads where its bodies are; None for
+        one that reads the whole flight (Avoid)."""
+        for field in ("time", "by"):
+            if hasattr(self, field):
+                return float(getattr(self, field))
+        times = getattr(self, "times", None)
+        return None if times is None else float(np.min(np.asarray(times)))
+
+    def _check_born(self, scene) -> None:
+        """A timed target sees only bodies born by its time (``Scene.births``)."""
+        births = getattr(scene, "births", {}).get(self.bodies)
+        first = self._first_time()
+        if births is None or first is None or not is_concrete(births):
+            return
+        b = np.asarray(births, float)
+        picked = np.arange(b.size) if self.indices is None else np.asarray(self.indices)
+        late = [int(i) for i in picked if b[i] > first * (1 + 1e-9)]
+        if late:
+            raise ValueError(
+                f"{self.label}: bodies {late[:5]}{' ...' if len(late) > 5 else ''} of "
+                f"{self.bodies!r} are born after t = {first:g} s (Scene.births, up to "
+                f"{b[late].max():g} s), when this target looks at them; select the bodies born "
+                "by then (indices=...) or move the target later")
 
     def _span_error(self, name: str, t: float, t1: float) -> None:
         if not 0.0 < t <= t1 * (1 + 1e-9):
@@ -772,7 +798,8 @@ class Avoid(AbstractTarget):
             coordinates.
 
     Residuals (F * B): ``weight * smooth_hinge(margin - signed_distance) / sqrt(F)`` at every
-    saved frame (their squared sum is the mean over frames). Met: no frame inside the region
+    saved frame (their squared sum is the mean over frames); 0 at a frame before the body's
+    birth (``Scene.births``), where it is not yet in the scene. Met: no frame inside the region
     (a Disk: no segment between frames through it either). Frames are checked, not the
     motion between them: a body fast enough to jump a thin region between two frames is not
     seen (save frames more often).
@@ -817,14 +844,26 @@ class Avoid(AbstractTarget):
         c = _in_rig_frame(self.rig, traj, self._centroids(traj))
         sd = self.region.signed_distance(c)  # (F, B)
         scale = _frame_rms_scale(traj.times)
-        return self.weight * (scale[:, None] * smooth_hinge(self.margin - sd)).ravel()
+        hinge = jnp.where(self._born(traj), smooth_hinge(self.margin - sd), 0.0)
+        return self.weight * (scale[:, None] * hinge).ravel()
+
+    def _born(self, traj: Trajectory) -> Bool[Array, "F B"]:
+        """Whether each selected body is born at each frame (all true without births)."""
+        births = traj[self.bodies].births
+        if births is None:
+            return jnp.ones(traj.times.shape + (self._centroids(traj).shape[1],), bool)
+        if self.indices is not None:
+            births = births[np.asarray(self.indices)]
+        return traj.times[:, None] >= births[None, :]
 
     def met(self, traj: Trajectory) -> Bool[Array, " B"]:
         c = _in_rig_frame(self.rig, traj, self._centroids(traj))
-        inside = jnp.any(self.region.contains(c), axis=0)
+        born = self._born(traj)
+        inside = jnp.any(self.region.contains(c) & born, axis=0)
         if isinstance(self.region, Disk):
             a, b, _ = _segments_to(traj.times, c, None)
-            inside = inside | jnp.any(_crossed_disk(self.region, a, b, front_to_back=False), 0)
+            crossed = _crossed_disk(self.region, a, b, front_to_back=False) & born[1:]
+            inside = inside | jnp.any(crossed, 0)
         return ~inside
 
 

@@ -131,13 +131,22 @@ def _scene(root: Where, spec: dict[str, Any], bodies_spec: dict) -> Scene:
     obstacles = {name: _obstacle(source, name, table) for name, table in obstacles_spec.items()}
     rigs_spec = as_table(root, "rigs", spec.get("rigs", {}))
     rigs = {name: _rig(source, name, table) for name, table in rigs_spec.items()}
+    births_at = Where(source, "[births]")
+    births_spec = as_table(root, "births", spec.get("births", {}))
+    births = {}
+    for name, times in births_spec.items():
+        if name not in bodies:
+            raise births_at.error(name, f"not a body group; the groups are {sorted(bodies)}")
+        births[name] = read_numbers(births_at, name, times,
+                                    "a birth time in s per body (or one for all)")
     kwargs = {}
     if "gravity" in spec:
         kwargs["gravity"] = read_numbers(root, "gravity", spec["gravity"], "an [x, y, z] vector")
     if "description" in spec:
         read_string(root, "description", spec["description"])
     try:
-        return Scene(flow, bodies, ground=ground, obstacles=obstacles, rigs=rigs, **kwargs)
+        return Scene(flow, bodies, ground=ground, obstacles=obstacles, rigs=rigs,
+                     births=births, **kwargs)
     except (ValueError, TypeError) as e:
         raise wrapped_error(root, e, "Scene", ("gravity",)) from None
 

@@ -27,8 +27,8 @@ REGION_KINDS = {"point": Point, "sphere": Sphere, "box": Box, "cylinder": Cylind
 TARGET_KINDS = {"keyframe": Keyframe, "path": PathTarget, "capture": Capture, "avoid": Avoid,
                 "orient": Orient, "velocity": Velocity, "land": Land}
 # the top-level keys and tables of a scene file
-TOP_LEVEL = ("description", "gravity", "flow", "bodies", "ground", "obstacles", "rigs",
-             "targets", "free", "solve", "holdout")
+TOP_LEVEL = ("description", "gravity", "flow", "bodies", "births", "ground", "obstacles",
+             "rigs", "targets", "free", "solve", "holdout")
 
 # what a flow value must look like, for the messages (K: primitives in the group)
 FLOW_WHAT = {

@@ -91,6 +91,8 @@ def to_spec(scene: Scene, targets=(), free=None, settings=None, *, holdout=None,
                              for name, obstacle in scene.obstacles.items()}
     if scene.rigs:
         spec["rigs"] = {name: _rig_table(rig) for name, rig in scene.rigs.items()}
+    if scene.births:
+        spec["births"] = {name: encode_value(t) for name, t in scene.births.items()}
     if targets:
         spec["targets"] = [_target_table(k, t, scene) for k, t in enumerate(targets)]
     if free is not None:
@@ -163,6 +165,8 @@ def _difference(a: Scene, b: Scene) -> str | None:
     for name, obstacle in b.obstacles.items():
         if not bool(eqx.tree_equal(a.obstacles[name], obstacle)):
             return f"obstacles.{name}"
+    if set(a.births) != set(b.births) or not bool(eqx.tree_equal(a.births, b.births)):
+        return "births"
     if set(a.rigs) != set(b.rigs):
         return "rigs"
     for name, rig in b.rigs.items():
