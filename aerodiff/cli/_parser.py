@@ -20,10 +20,10 @@ EXIT_NOT_SOLVED = 3  # the files are written, but the design does not meet its g
 # The built-in scenes (aerodiff.scenes.names(), in that order) and those with a body= argument
 # (--body), written out so that parsing does not import the scenes and JAX; a test checks
 # them against the registry.
-SCENE_NAMES = ("leaves", "cyclone_bin", "slide", "path")
-WITH_BODY = ("cyclone_bin", "slide", "path")
+SCENE_NAMES = ("leaves", "cyclone_bin", "slide", "path", "chase")
+WITH_BODY = ("cyclone_bin", "slide", "path", "chase")
 WITH_SOLID = ("cyclone_bin", "slide")  # those with a solid= argument (--solid)
-PROBLEM_NAMES = ("cyclone_bin", "slide", "path")  # aerodiff.scenes.problem_names()
+PROBLEM_NAMES = ("cyclone_bin", "slide", "path", "chase")  # aerodiff.scenes.problem_names()
 SCENE_FILES_DOC = "docs/scene-files.md"  # the scene-file reference, in the repository
 
 
@@ -44,7 +44,7 @@ def _add_demo(commands) -> argparse.ArgumentParser:
     """``aerodiff demo [NAME] ...``."""
     demo_parser = commands.add_parser(
         "demo", help="solve or simulate a built-in scene and write pictures and a report",
-        description="Solve a built-in design problem (cyclone_bin, slide, path: write "
+        description="Solve a built-in design problem (cyclone_bin, slide, path, chase: write "
         "trajectories.png before/after and report.json) or simulate a built-in scene (write "
         "trajectories.png and summary.json). With --save-toml FILE, write the design problem "
         "as a scene file instead, to edit and solve with aerodiff solve FILE.",

@@ -85,12 +85,14 @@ def _check_free(free: Any, gradients: Any, jac: Any) -> None:
 def _check_shadowed(free: FreeParameters, gradients: str) -> None:
     """Shadow gradients only for free parameters the shadow particles see."""
     if gradients == "shadow":
-        # the shadow particles see the flow (and gravity), not the bodies or the ground
-        others = [n for n in free.names if not n.startswith("flow.") and n != "gravity"]
+        # the shadow particles see the flow (and gravity, and the rigs that move the flow;
+        # targets read the rigs' poses exactly), not the bodies, the ground or obstacles
+        others = [n for n in free.names
+                  if not n.startswith(("flow.", "rigs.")) and n != "gravity"]
         if others:
             raise ValueError(
-                f"solve: gradients='shadow' differentiates the flow and gravity only; free "
-                f"{', '.join(others)} would get no slope (use gradients='exact')")
+                f"solve: gradients='shadow' differentiates the flow, the rigs and gravity "
+                f"only; free {', '.join(others)} would get no slope (use gradients='exact')")
 
 
 def _check_fits(free: FreeParameters, scene: Scene) -> None:

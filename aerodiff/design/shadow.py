@@ -56,10 +56,12 @@ def shadow_trajectory(traj: Trajectory, flow: AbstractField, gravity: Float[Arra
 
     Returns:
         A :class:`~aerodiff.Trajectory` equal to ``traj`` in value; its ``centroids``
-        (F, B, 3) have the shadow particles' derivatives, everything else none. Positions,
+        (F, B, 3) have the shadow particles' derivatives, its rigs' poses their own (a rig
+        is keyframed, not chaotic), everything else none. Positions,
         velocities and orientations are those of ``traj``, detached.
     """
     rate = check_shadow_rate(rate)
+    rigs = traj.rigs  # the rigs' poses are no flight: they keep their exact derivatives
     traj = jax.lax.stop_gradient(traj)
     times = traj.times
     if times.shape[0] < 2:
@@ -85,7 +87,7 @@ def shadow_trajectory(traj: Trajectory, flow: AbstractField, gravity: Float[Arra
         _, xs = jax.lax.scan(step, carry0, jnp.arange(times.shape[0] - 1))
         centroids = jnp.concatenate([x_frames[:1], xs])
         bodies[name] = eqx.tree_at(lambda b: b.centroids, body, centroids)
-    return eqx.tree_at(lambda t: t.bodies, traj, bodies)
+    return eqx.tree_at(lambda t: (t.bodies, t.rigs), traj, (bodies, rigs))
 
 
 __all__ = ["DEFAULT_SHADOW_RATE", "check_shadow_rate", "shadow_trajectory"]

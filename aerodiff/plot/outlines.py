@@ -118,7 +118,7 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
         _draw_region(ax, drawn, projection, gid, c, alpha, legend=legend,
                      edge=dict(lw=2.2) if bin_mouth else None)
         if bin_mouth and isinstance(region, Disk):
-            _draw_bin(ax, region, projection, f"{gid}:bin", c)
+            _draw_bin(ax, drawn, projection, f"{gid}:bin", c)  # where a rig put the mouth
         region = drawn
         if labels:
             _label(ax, _region_anchor(region), projection, text, color=c, gid=gid)

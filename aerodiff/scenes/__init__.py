@@ -22,7 +22,7 @@ Example::
 
 The package: ``_registry`` (the registry, by name), ``_bodies`` (the bodies, recipes and
 stable settings the scenes share), and one module per scene with its design problem
-(``_leaves``, ``_cyclone_bin``, ``_slide``, ``_path``; registered in this order).
+(``_leaves``, ``_cyclone_bin``, ``_slide``, ``_path``, ``_chase``; registered in this order).
 """
 
 from .._problem import Problem as Problem
@@ -63,4 +63,9 @@ from ._path import PATH_POINTS as PATH_POINTS
 from ._path import PATH_TIMES as PATH_TIMES
 from ._path import path as path
 from ._path import path_problem as path_problem
+from ._chase import CHASE_MOUTH as CHASE_MOUTH
+from ._chase import CHASE_PATH as CHASE_PATH
+from ._chase import CHASE_TIMES as CHASE_TIMES
+from ._chase import chase as chase
+from ._chase import chase_problem as chase_problem
 # isort: on
