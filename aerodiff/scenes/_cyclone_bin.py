@@ -60,6 +60,13 @@ def _cyclone_flow(wind=3.0, updraft=3.5, updraft_top=(-1.5, 1.5, 1.5), swirl=2.0
     )
 
 
+PARTICLE_COUNT = 300
+"""Particle leaves in the full-size ``cyclone_bin`` scene (six-triangle leaves: 100). Particles
+are cheap, and the least-squares loss of 100 of them has a local minimum that the solve
+stops in (caught 79-80%, held out 74-83% on the quick robustness protocol); over 300 it went
+on to 91-94% caught, 91-94% held out (``benchmarks/README.md``, "Robustness": why)."""
+
+
 def _cyclone_patch() -> Box:
     # 5 mm up: a flat leaf's rim then rests just above the ground (see the leaves scene)
     return Box(lo=[-6.0, -0.75, 0.005], hi=[-2.0, 0.75, 0.02])
@@ -92,8 +99,9 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
     ``scene.obstacles["bin"]``): its wall and floor collide.
 
     Arguments:
-        n: number of bodies; default 100 (when ``small``: 12 leaves or 30 particle leaves,
-            which are cheap, and fewer would leave the solve too few residuals to go on).
+        n: number of bodies; default 100 leaves or :data:`PARTICLE_COUNT` (300) particle
+            leaves (when ``small``: 12 leaves or 30 particle leaves, which are cheap, and
+            fewer would leave the solve too few residuals to go on).
         seed: random seed of the bodies' shapes, masses and placement.
         small: a test size (fewer bodies, the same scene and span).
         body: ``"leaves"`` (six-triangle leaves, flat) or ``"particles"`` (particle leaves of
@@ -105,7 +113,8 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
         stable substeps.
     """
     if n is None:
-        n = 100 if not small else 12 if body == "leaves" else 30
+        n = (100 if body == "leaves" else PARTICLE_COUNT) if not small else \
+            12 if body == "leaves" else 30
     bodies = draw_bodies(body, n, seed, _cyclone_patch(), flat=True)
     scene = Scene(flow=_cyclone_flow(), bodies={"leaves": bodies}, ground=Ground(height=0.0),
                   obstacles={"bin": BIN} if solid else None)

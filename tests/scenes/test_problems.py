@@ -136,6 +136,17 @@ def test_cyclone_bodies_start_on_the_ground_2_to_6_m_from_the_bin(cyclone_leaves
     assert fall.min() >= 1.4 - 1e-4 and fall.max() <= 2.6 + 1e-4
 
 
+def test_full_size_cyclone_bin_draws_300_particles_and_100_leaves():
+    """Particles are cheap, and a solve on 100 of them fits one draw's chance flights: the
+    full-size problem draws PARTICLE_COUNT (held out alike), leaves stay at 100."""
+    from aerodiff.scenes._cyclone_bin import PARTICLE_COUNT
+
+    particles, _ = scenes.get("cyclone_bin", body="particles")
+    assert particles["leaves"].count == PARTICLE_COUNT == 300
+    assert scenes.get("cyclone_bin", n=7, body="particles")[0]["leaves"].count == 7
+    assert scenes.get("cyclone_bin", small=True, body="particles")[0]["leaves"].count == 30
+
+
 def test_cyclone_flow_is_its_primitives_closed_forms(cyclone_leaves):
     """Wind 3 m/s; updraft 3.5 m/s inside its box (x < -1.5 m, z < 1.5 m) and none 0.5 m
     beyond; a spiral (line sink -46 m^2/s, circulation 2 m^2/s) on the z axis above the
