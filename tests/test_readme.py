@@ -37,7 +37,7 @@ def run_page(page: Path, folder: Path, monkeypatch) -> tuple[dict, str]:
 
 
 def test_the_readme_has_the_examples_this_file_checks():
-    assert len(python_blocks(ROOT / "README.md")) == 2
+    assert len(python_blocks(ROOT / "README.md")) == 3
 
 
 def test_docs_examples_run(tmp_path, monkeypatch):
@@ -62,6 +62,10 @@ def test_readme_examples_run_and_do_what_the_text_says(tmp_path, monkeypatch):
     drift, sink = (x[-1] - x[0]).mean(0)[[0, 2]]
     assert 1.7 < drift < 2.3 and -0.8 < sink < -0.3, (drift, sink)
     assert x[..., 2].min() > 0.0  # not on the ground
+    # rigs and emission: "14 of the 20 are in the bin at 2 s", released one by one
+    assert "14 of 20 leaves in the bin at 2 s" in printed
+    z = np.asarray(ns["chased"]["leaves"].positions)[:, -1, 2]
+    assert np.all(z[ns["chased"].times <= 1.0] == z[0])  # the last waits until 1 s
     # inverse design: "none of the 20 in the ball to begin with ... brings all 20 there"
     result = ns["result"]
     assert result.result.successful, result.message
