@@ -196,13 +196,14 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
         new = {}
         for name, body in scene.bodies.items():
             xs, vs = state[name]
-            a = body.accelerations(xs, vs, wind.velocity_terms(xs, t), gravity)
+            fluid = wind.velocity_terms(xs, t)
+            a = body.accelerations(xs, vs, fluid, gravity)
             if ground is not None:
                 a = tuple(p + q for p, q in zip(a, ground.accelerations(xs, vs, h), strict=True))
             for obstacle in obstacles.values():
                 a = tuple(p + q for p, q in zip(a, obstacle.accelerations(xs, vs, h, t),
                                                 strict=True))
-            v_new = body.velocity_update(xs, vs, a, h)
+            v_new = body.velocity_update(xs, vs, a, h, fluid)
             x_new = tuple(xs[j] + h * v_new[j] for j in range(3))
             if name in births:  # a body waits where it starts until its birth
                 born = births[name] <= t
@@ -278,13 +279,28 @@ def _named(name: str, rates: StabilityRates) -> StabilityRates:
 
 def max_stable_dt(rates: StabilityRates) -> float:
     """Largest h with h^2 omega2 + 2 h damping <= 4 * STABILITY_MARGIN; 0 when a rate is not
-    finite (a flow whose speed bound overflows), so that no step passes."""
-    w2, c = float(rates.omega2), float(rates.damping)
+    finite (a flow whose speed bound overflows), so that no step passes.
+
+    A part with negative damping is a force integrated implicitly whose stiffness grows with
+    its rate (the leaves' implicit drag against the flow's gradient): the bound must hold
+    with it and without it (the mass points where that rate is 0), so both are checked.
+    """
+    h = _max_stable_dt(float(rates.omega2), float(rates.damping))
+    implicit = [(w2, c) for _, w2, c in rates.parts if c < 0]
+    if implicit:
+        h = min(h, _max_stable_dt(float(rates.omega2) - sum(w2 for w2, _ in implicit),
+                                  float(rates.damping) - sum(c for _, c in implicit)))
+    return h
+
+
+def _max_stable_dt(w2: float, c: float) -> float:
     if not (math.isfinite(w2) and math.isfinite(c)):
         return 0.0
     limit = 4.0 * STABILITY_MARGIN
     if w2 <= 0 and c <= 0:
         return math.inf
+    if c < 0:  # an implicit part's negative damping: no cancellation in this form
+        return (-c + math.sqrt(c * c + w2 * limit)) / w2
     # the positive root of w2 h^2 + 2 c h - limit, written without the cancellation of
     # -c + sqrt(c^2 + w2 limit) when c^2 dwarfs w2 limit (a very fast flow's drag rate)
     return limit / (c + math.sqrt(c * c + max(w2, 0.0) * limit))
@@ -307,8 +323,8 @@ def _check_stable(scene: Scene, dt: float, substeps: int) -> None:
             "small for float arithmetic")
     need = math.ceil(dt / h_max)
     implicit = ("integrate leaves' springs implicitly (Leaves(spring_integration="
-                "'implicit')), " if any("springs (explicit)" in part for part, _, _ in
-                                        rates.parts) else "")
+                "'implicit' or 'xpbd')), " if any("springs (explicit)" in part for part, _, _ in
+                                                  rates.parts) else "")
     raise ValueError(
         f"simulate: the scene is too stiff for dt = {dt:.4g} s with substeps = {substeps} "
         f"(largest stable step {h_max:.3g} s; stiffness omega^2 = {rates.omega2:.3g} 1/s^2, "
@@ -323,7 +339,7 @@ def _limits(rates: StabilityRates, h: float) -> str:
     """What limits the step: the parts of ``rates`` by their share of h^2 omega2 + 2 h c."""
     if not rates.parts:
         return "from springs, ground and the flow's peak gradient"
-    shares = sorted(((h * h * w2 + 2 * h * c, name) for name, w2, c in rates.parts),
+    shares = sorted(((max(h * h * w2 + 2 * h * c, 0.0), name) for name, w2, c in rates.parts),
                     reverse=True)
     total = sum(share for share, _ in shares) or 1.0
     named = [f"{name} {100 * share / total:.0f}%" for share, name in shares

@@ -1,4 +1,5 @@
-"""Implicit leaf springs against the explicit reference on the cyclone bin (issue 13).
+"""Implicit and constraint leaf springs against the explicit reference on the cyclone bin
+(issue 13).
 
     python benchmarks/bench_implicit.py                 # 100 leaves timed, 1,000 for statistics
     python benchmarks/bench_implicit.py --quick         # 20 leaves timed, 100 for statistics
@@ -7,8 +8,9 @@ Scene: ``aerodiff.scenes.get("cyclone_bin")`` (its leaves: 30 N/m springs, 0.01 
 damping), 4 s at dt = 1/240 s, frames every 4 steps. Modes: the leaves as drawn
 (``spring_integration="explicit"``, the reference) at the scene's substeps; the same leaves
 with ``spring_integration="implicit"`` at the fewest substeps the stability check accepts
-for them, and at one substep (``check_stability=False``). Forward: every mode compiled
-first, then ``--repeats`` interleaved rounds, medians. Value+gradient: mean squared
+for them, and at one substep (``check_stability=False``); ``spring_integration="xpbd"``
+(constraints and implicit drag) at the substeps the check accepts (one). Forward: every
+mode compiled first, then ``--repeats`` interleaved rounds, medians. Value+gradient: mean squared
 distance of the final centroids from the mouth's centre w.r.t. the flow's float leaves,
 over ``--vg-t1`` s (default checkpointing). Statistics over ``--stats-n`` leaves (seed 0):
 lift fraction (centroid above 0.5 m at some frame), caught fraction (the cyclone_bin
@@ -40,10 +42,12 @@ def modes(scene, settings):
     from aerodiff import scenes
 
     implicit = with_springs(scene, "implicit")
+    xpbd = with_springs(scene, "xpbd")
     return {
         "explicit": (scene, settings.substeps, True),
         "implicit_checked": (implicit, scenes.stable_substeps(implicit, DT), True),
         "implicit_1": (implicit, 1, False),
+        "xpbd_checked": (xpbd, scenes.stable_substeps(xpbd, DT), True),
     }
 
 
@@ -160,6 +164,13 @@ def motion_statistics(n: int) -> dict:
     return out
 
 
+def _load() -> list[float]:
+    """The 1, 5 and 15 minute load averages (as uptime prints them)."""
+    import os
+
+    return [round(x, 2) for x in os.getloadavg()]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=100, help="leaves timed (default 100)")
@@ -175,6 +186,7 @@ def main():
         a.n, a.stats_n, a.repeats, a.vg_repeats, a.vg_t1 = 20, 100, 2, 1, 0.25
     skip = set(filter(None, a.skip.split(",")))
     res = {"benchmark": "bench_implicit", "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+           "load_start": _load(),
            "machine": C.machine(), "scene": "cyclone_bin", "t1": T1, "dt": DT,
            "leaves": a.n, "stats_leaves": a.stats_n}
     if "fwd" not in skip:
@@ -193,6 +205,7 @@ def main():
         res["statistics"] = motion_statistics(a.stats_n)
         for k, r in res["statistics"].items():
             C.log(f"  {k}: {r}")
+    res["load_end"] = _load()
     C.print_json(res, a.out, indent=1)
 
 

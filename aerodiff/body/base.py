@@ -27,7 +27,10 @@ class StabilityRates(eqx.Module):
     damping). Semi-implicit Euler is stable for dt^2 omega2 + 2 dt damping < 4. ``parts``:
     where the rates come from, (name, omega2, damping) triples that sum to the two totals,
     so that a refused step can say what limits it; forces integrated implicitly (leaves'
-    springs with ``spring_integration="implicit"``) are not among them.
+    springs with ``spring_integration="implicit"``) are not among them. A part with negative
+    damping is a force integrated implicitly whose explicit coupling grows with its rate (the
+    leaves' drag with ``"xpbd"``); ``aerodiff.sim.max_stable_dt`` checks the bound with and
+    without it.
     """
 
     omega2: float = 0.0
@@ -56,13 +59,16 @@ class AbstractBody(eqx.Module):
             gravity: (3,) m/s^2.
         """
 
-    def velocity_update(self, x, v, acceleration, h) -> tuple[Array, Array, Array]:
+    def velocity_update(self, x, v, acceleration, h, fluid_velocity=None
+                        ) -> tuple[Array, Array, Array]:
         """The new velocities (components) after a step of ``h`` s from positions ``x`` and
         velocities ``v`` with the accelerations ``acceleration`` (the body's, the ground's
         and gravity, each a 3-tuple of arrays of shape S).
 
         Semi-implicit Euler, v + h a, unless a body integrates some of its forces
-        implicitly (:class:`~aerodiff.Leaves` with ``spring_integration="implicit"``).
+        implicitly (:class:`~aerodiff.Leaves` with ``spring_integration="implicit"`` or
+        ``"xpbd"``); ``fluid_velocity``: the flow's velocity at ``x`` (components), for
+        bodies whose update needs it.
         """
         a = acceleration
         return v[0] + h * a[0], v[1] + h * a[1], v[2] + h * a[2]

@@ -35,7 +35,7 @@ from .._numerics import safe_norm
 from .base import AbstractBody, StabilityRates, from_component_major, to_component_major
 
 NormalForce = Literal["paper", "plate"]
-SpringIntegration = Literal["explicit", "implicit"]
+SpringIntegration = Literal["explicit", "implicit", "xpbd"]
 
 
 def _per_leaf(name, value, shape):
@@ -207,6 +207,34 @@ def _check_random(n, region, **ranges) -> None:
             raise ValueError(f"Leaves.random: {name} must be {span}, got {v!r}")
 
 
+def _edge_colouring(springs) -> tuple[tuple[tuple[int, int, int], ...], ...]:
+    """The springs as (index, i, j) in groups of which no two share a vertex (greedy), so
+    that a Gauss-Seidel pass updates each group at once."""
+    groups: list[list[tuple[int, int, int]]] = []
+    for s, (i, j) in enumerate(springs):
+        for g in groups:
+            if all({i, j}.isdisjoint((a, b)) for _, a, b in g):
+                g.append((s, i, j))
+                break
+        else:
+            groups.append([(s, i, j)])
+    return tuple(tuple(g) for g in groups)
+
+
+def _solve_inertia(trace, outer, b):
+    """w with I w = b for the inertia tensors I = trace 1 - outer, per leaf: ``trace``
+    (L,) = sum m |r|^2, ``outer`` (3, 3, L) = sum m r r^T, b (3, L); by cofactors (an
+    elementwise expression: a batched 3 x 3 solve is a LAPACK call per leaf on the CPU)."""
+    i = [[(trace if a == c else 0.0) - outer[a, c] for c in range(3)] for a in range(3)]
+    cof = [[i[(a + 1) % 3][(c + 1) % 3] * i[(a + 2) % 3][(c + 2) % 3]
+            - i[(a + 1) % 3][(c + 2) % 3] * i[(a + 2) % 3][(c + 1) % 3]
+            for c in range(3)] for a in range(3)]
+    det = i[0][0] * cof[0][0] + i[0][1] * cof[0][1] + i[0][2] * cof[0][2]
+    # I symmetric: I^-1 = cof^T / det = cof / det
+    return jnp.stack([(cof[a][0] * b[0] + cof[a][1] * b[1] + cof[a][2] * b[2]) / det
+                      for a in range(3)])
+
+
 def _spd_solve(matrix, rhs):
     """x with matrix x = rhs for a batch of symmetric positive definite matrices (L, n, n)
     and right-hand sides (L, n): a Cholesky factorisation (LAPACK on the CPU; measured
@@ -243,7 +271,12 @@ class Leaves(AbstractBody):
             their damping by linearised backward Euler (Baraff & Witkin 1998), one solve of
             3V unknowns per leaf per step with the springs' Jacobians at the current
             positions, while the aerodynamic, gravity and ground forces stay explicit; the
-            step is then limited by those alone (see :meth:`velocity_update`).
+            step is then limited by those alone (see :meth:`velocity_update`). ``"xpbd"``:
+            the springs as compliant distance constraints (XPBD, Macklin et al. 2016) and the
+            aerodynamic drag by backward Euler linearised per vertex; the step is limited by
+            the ground and by how fast the flow changes along a leaf's path.
+        constraint_iterations: Gauss-Seidel passes over the springs per step with
+            ``"xpbd"`` (default 4; fewer are faster and leave the leaves softer).
     """
 
     positions: Float[Array, "L V 3"]
@@ -259,12 +292,14 @@ class Leaves(AbstractBody):
     normal_force: str = eqx.field(static=True)
     axis_vertices: tuple[int, int] = eqx.field(static=True)
     spring_integration: str = eqx.field(static=True)
+    constraint_iterations: int = eqx.field(static=True)
 
     def __init__(self, positions, triangles, masses, velocities=None, springs=None,
                  rest_lengths=None, stiffness=1.0, damping=1e-3, normal_drag=1.5,
                  tangential_drag=0.2, normal_force: NormalForce = "paper",
                  axis_vertices: tuple[int, int] | None = None,
-                 spring_integration: SpringIntegration = "explicit"):
+                 spring_integration: SpringIntegration = "explicit",
+                 constraint_iterations: int = 4):
         self.positions = as_float_array("Leaves.positions", positions, ("L", "V", 3))
         n_leaves, n_verts, _ = self.positions.shape
         if n_leaves == 0:
@@ -298,10 +333,15 @@ class Leaves(AbstractBody):
             raise ValueError(
                 f"Leaves.normal_force must be 'paper' or 'plate', got {normal_force!r}")
         self.normal_force = normal_force
-        if spring_integration not in ("explicit", "implicit"):
-            raise ValueError(f"Leaves.spring_integration must be 'explicit' or 'implicit', "
-                             f"got {spring_integration!r}")
+        if spring_integration not in ("explicit", "implicit", "xpbd"):
+            raise ValueError(f"Leaves.spring_integration must be 'explicit', 'implicit' or "
+                             f"'xpbd', got {spring_integration!r}")
         self.spring_integration = spring_integration
+        if isinstance(constraint_iterations, bool) or not isinstance(
+                constraint_iterations, int) or constraint_iterations < 1:
+            raise ValueError(f"Leaves.constraint_iterations must be a positive integer, got "
+                             f"{constraint_iterations!r}")
+        self.constraint_iterations = constraint_iterations
         if axis_vertices is None:
             axis_vertices = (1, 4) if n_verts == 7 else (1, 0)
         self.axis_vertices = _axis_vertices(axis_vertices, n_verts)
@@ -353,10 +393,13 @@ class Leaves(AbstractBody):
     def initial_state(self):
         return to_component_major(self.positions), to_component_major(self.velocities)
 
-    def accelerations(self, x, v, fluid_velocity, gravity):
-        # Vectorised over triangles and springs (gathers by static vertex indices, forces
-        # summed onto vertices by constant incidence matrices): a loop per triangle and per
-        # spring made a graph whose reverse-mode compile took over a minute.
+    def _aerodynamics(self, x, v, fluid_velocity):
+        """Eq 9's force on the vertices, (3, L, V) N, and the drag's rates
+        per vertex (1/s, (L, V) each) across the leaf and along it, c_n and c_t, and the
+        unit vertex normals (3, L, V) (area-weighted)."""
+        # Vectorised over triangles (gathers by static vertex indices, forces summed onto
+        # vertices by a constant incidence matrix): a loop per triangle made a graph whose
+        # reverse-mode compile took over a minute.
         vf = tuple(jnp.broadcast_to(c, jnp.shape(x[0])) for c in fluid_velocity)
         x, v, vf = (jnp.stack(c) for c in (x, v, vf))  # (3, L, V)
         tri = np.asarray(self.triangles)  # (T, 3)
@@ -369,9 +412,30 @@ class Leaves(AbstractBody):
         vn_scalar = jnp.sum(v_rel * normal, 0)
         v_n = vn_scalar[None] * normal
         v_t = v_rel - v_n
-        speed = safe_norm(v_rel, axis=0) if self.normal_force == "paper" else jnp.abs(vn_scalar)
+        paper = self.normal_force == "paper"
+        speed = safe_norm(v_rel, axis=0) if paper else jnp.abs(vn_scalar)
         f_tri = ((area * self.normal_drag[:, None] * speed / 3.0)[None] * v_n
                  + (area * self.tangential_drag[:, None] / 3.0)[None] * v_t)
+        tri_to_vertex, _ = self._incidence(x.shape[-1], x.dtype)
+        force = f_tri @ tri_to_vertex  # (the rates below are dropped by XLA when unused)
+        # d(|w| w.n)/d(w.n) = |w| + (w.n)^2 / |w| ("paper"), 2 |w.n| ("plate"); each vertex
+        # gets a third of its triangles' (the leaf moves as one at these rates)
+        rate_n = speed + vn_scalar ** 2 / jnp.maximum(speed, 1e-12) if paper else 2 * speed
+        c_n = (area / 3.0 * self.normal_drag[:, None] * rate_n) @ tri_to_vertex / self.masses
+        c_t = (area / 3.0 * self.tangential_drag[:, None]) @ tri_to_vertex / self.masses
+        n_v = n_raw @ tri_to_vertex
+        n_v = n_v / jnp.maximum(safe_norm(n_v, axis=0), 1e-12)[None]
+        return force, c_n, c_t, n_v
+
+    def accelerations(self, x, v, fluid_velocity, gravity):
+        if self.spring_integration == "xpbd":
+            # the drag (implicit) and the springs (constraints) are in velocity_update
+            shape = jnp.shape(x[0])
+            return (jnp.broadcast_to(gravity[0], shape), jnp.broadcast_to(gravity[1], shape),
+                    jnp.broadcast_to(gravity[2], shape))
+        f_tri = self._aerodynamics(x, v, fluid_velocity)[0]
+        x, v = jnp.stack(x), jnp.stack(v)
+        _, spring_to_vertex = self._incidence(x.shape[-1], x.dtype)
         spr = np.asarray(self.springs)  # (S, 2)
         d = x[:, :, spr[:, 1]] - x[:, :, spr[:, 0]]  # (3, L, S)
         length = safe_norm(d, axis=0)
@@ -379,13 +443,14 @@ class Leaves(AbstractBody):
         closing = jnp.sum((v[:, :, spr[:, 1]] - v[:, :, spr[:, 0]]) * unit, 0)
         f_spr = (self.stiffness * (length - self.rest_lengths)
                  + self.damping * closing)[None] * unit  # pulls vertex 0 toward vertex 1
-        tri_to_vertex, spring_to_vertex = self._incidence(x.shape[-1], x.dtype)
-        force = f_tri @ tri_to_vertex + f_spr @ spring_to_vertex  # (3, L, V)
+        force = f_tri + f_spr @ spring_to_vertex  # (3, L, V)
         acc = force / self.masses[None] + gravity[:, None, None]
         return acc[0], acc[1], acc[2]
 
-    def velocity_update(self, x, v, acceleration, h):
-        """New vertex velocities after a step of ``h`` s (components, shape (L, V) each).
+    def velocity_update(self, x, v, acceleration, h, fluid_velocity=None):
+        """New vertex velocities after a step of ``h`` s (components, shape (L, V) each);
+        ``fluid_velocity``: the flow's velocity at the vertices (components), which
+        ``"xpbd"`` needs.
 
         ``"explicit"``: v + h a. ``"implicit"``: linearised backward Euler for the springs
         (Baraff & Witkin 1998), per leaf
@@ -397,9 +462,23 @@ class Leaves(AbstractBody):
         gives the 3x3 block k (u u^T + s (I - u u^T)) + c u u^T with s = max(1 - l0 / l, 0):
         a compressed spring's negative transverse stiffness is dropped, so that the matrix
         is symmetric positive definite (and the step stable) however the leaf is deformed.
+
+        ``"xpbd"`` (``a`` then holds gravity, ground and obstacles; :meth:`accelerations`
+        leaves out the springs and the drag): the drag is stepped by backward Euler
+        linearised per vertex, (I + h D) dv = h (a + F_drag / m) with
+        D = c_t I + (c_n - c_t) n n^T (c_n, c_t: the drag's rates across and along the
+        leaf, n: the vertex normal; exact for a rigid flat leaf's linear drag), so that it
+        never overshoots the flow however fast the leaf moves through it; then from the
+        predicted positions x + h (v + dv) ``constraint_iterations`` Gauss-Seidel passes
+        over the springs (grouped so that no two in a group share a vertex) solve the
+        compliant constraints |x_j - x_i| - l0 = -lambda / (k h^2) with damping (XPBD,
+        Macklin et al. 2016, eq 26); each correction is along its spring and weighted by
+        inverse mass, so linear and angular momentum are kept. v = (x_new - x) / h.
         """
         if self.spring_integration == "explicit":
             return super().velocity_update(x, v, acceleration, h)
+        if self.spring_integration == "xpbd":
+            return self._xpbd_update(x, v, acceleration, h, fluid_velocity)
         spr = np.asarray(self.springs)
         i, j = spr[:, 0], spr[:, 1]
         n_leaves, n_verts = x[0].shape
@@ -444,6 +523,73 @@ class Leaves(AbstractBody):
         dv = _spd_solve(matrix, rhs.transpose(1, 0, 2).reshape(n_leaves, n))  # (L, 3V)
         return tuple(v[c] + dv[:, c * n_verts:(c + 1) * n_verts] for c in range(3))
 
+    def _xpbd_update(self, x, v, acceleration, h, fluid_velocity):
+        """spring_integration="xpbd": see :meth:`velocity_update`."""
+        if fluid_velocity is None:
+            raise ValueError("Leaves.velocity_update: spring_integration='xpbd' needs the "
+                             "fluid velocity at the vertices")
+        force, c_n, c_t, nv = self._aerodynamics(x, v, fluid_velocity)
+        a = tuple(acceleration[c] + force[c] / self.masses for c in range(3))
+        # (I + h D) dv = h a with D = c_t I + (c_n - c_t) n n^T per vertex, in closed form
+        an = a[0] * nv[0] + a[1] * nv[1] + a[2] * nv[2]
+        inv_t = 1.0 / (1.0 + h * c_t)
+        shrink = h * (c_n - c_t) / (1.0 + h * c_n)
+        x0 = jnp.stack(x)  # (3, L, V)
+        v1 = jnp.stack([v[c] + h * inv_t * (a[c] - shrink * an * nv[c]) for c in range(3)])
+        pos = x0 + h * v1
+        inv_m = 1.0 / self.masses
+        k = jnp.maximum(self.stiffness, 1e-30)
+        comp = 1.0 / (h * h * k)  # XPBD's alpha~ = compliance / h^2, compliance 1 / k
+        gamma = self.damping / (h * k)  # alpha~ beta~ / h with beta~ = h^2 c
+        # Per group of springs with no vertex in common, gathers and updates by static
+        # slices of the vertex axis, which XLA:CPU fuses (small dots and scatters it does not)
+        cols = [np.asarray(g) for g in _edge_colouring(self.springs)]  # (n, 3): s, i, j
+        lam = [jnp.zeros(x[0].shape[:1] + (len(g),), x0.dtype) for g in cols]
+        denom = [(1.0 + gamma[:, g[:, 0]]) * (inv_m[:, g[:, 1]] + inv_m[:, g[:, 2]])
+                 + comp[:, g[:, 0]] for g in cols]
+
+        def take(arr, idx):
+            return jnp.stack([arr[..., q] for q in idx], -1)
+
+        start = [take(x0, g[:, 2]) - take(x0, g[:, 1]) for g in cols]
+        n_verts = x[0].shape[-1]
+
+        def sweep(_, carry):
+            pos, lam = carry
+            lam = list(lam)
+            for n, g in enumerate(cols):
+                s, vi, vj = g[:, 0], [int(q) for q in g[:, 1]], [int(q) for q in g[:, 2]]
+                d = take(pos, vj) - take(pos, vi)  # (3, L, n): x_j - x_i
+                length = jnp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + 1e-24)
+                e = d - start[n]  # how far the spring's ends moved apart in this step
+                moved = (d[0] * e[0] + d[1] * e[1] + d[2] * e[2]) / length
+                dl = (self.rest_lengths[:, s] - length - comp[:, s] * lam[n]
+                      - gamma[:, s] * moved) / denom[n]
+                lam[n] = lam[n] + dl
+                push = (dl / length)[None] * d  # along the spring: + on j, - on i
+                pos = jnp.stack([
+                    pos[..., q] - push[..., vi.index(q)] * inv_m[None, :, q] if q in vi else
+                    pos[..., q] + push[..., vj.index(q)] * inv_m[None, :, q] if q in vj else
+                    pos[..., q] for q in range(n_verts)], -1)
+            return pos, tuple(lam)
+
+        # a loop, not unrolled: the sweeps' graph compiled 4x slower unrolled
+        pos, _ = jax.lax.fori_loop(0, self.constraint_iterations, sweep, (pos, tuple(lam)))
+        vel = (pos - x0) / h
+        # The constraints' impulses act along the springs at the new positions, not at x:
+        # like any backward Euler of the springs they spin a tumbling leaf down (a free spin
+        # lost 37% of its angular momentum in 0.5 s). A rigid spin d_omega x r, with
+        # I(x) d_omega their angular impulse about the centre of mass at x, takes that back:
+        # the angular momentum about x is then the forces' alone, as in the explicit step,
+        # and the linear momentum is unchanged.
+        m = self.masses[None]
+        r = x0 - jnp.sum(m * x0, -1, keepdims=True) / jnp.sum(m, -1, keepdims=True)
+        tau = jnp.sum(m * _cross(r, vel - v1), -1)  # (3, L)
+        d_omega = _solve_inertia(jnp.sum(m * r * r, (0, -1)), jnp.sum(
+            m[None] * r[:, None] * r[None], -1), tau)
+        vel = vel - _cross(d_omega[:, :, None], r)
+        return vel[0], vel[1], vel[2]
+
     def _incidence(self, n_verts: int, dtype):
         """Constant (T, V) and (S, V) matrices: each triangle's force goes (a third, already
         in f_tri) to its three vertices; a spring pulls its ends with opposite signs."""
@@ -472,9 +618,11 @@ class Leaves(AbstractBody):
     def stability_rates(self, relative_speed: float, flow_gradient: float = 0.0
                         ) -> StabilityRates:
         """The rates of the forces integrated explicitly: the springs' (exact largest
-        eigenvalues of M^-1 K and M^-1 C at rest) unless ``spring_integration="implicit"``,
-        the aerodynamic drag rate c = (2 alpha_n |v_rel| + alpha_t) A / m at
-        ``relative_speed`` and the flow's pull c G."""
+        eigenvalues of M^-1 K and M^-1 C at rest) unless ``spring_integration`` is
+        ``"implicit"`` or ``"xpbd"``, the aerodynamic drag rate
+        c = (2 alpha_n |v_rel| + alpha_t) A / m at ``relative_speed`` (1/s) and the flow's
+        pull c G (1/s^2). With ``"xpbd"`` the drag is implicit: one part, c G with damping
+        -c (see :func:`aerodiff.sim.max_stable_dt`)."""
         if not is_concrete(self):
             return StabilityRates()
         m = np.asarray(self.masses, np.float64)
@@ -482,6 +630,15 @@ class Leaves(AbstractBody):
         an = np.asarray(self.normal_drag)[:, None]
         at = np.asarray(self.tangential_drag)[:, None]
         aero = float((area * (2 * an * relative_speed + at) / m).max())
+        if self.spring_integration == "xpbd":
+            # Backward Euler of a drag c toward a flow whose velocity changes by G per metre,
+            # with the explicit rest (stiffness w2, damping d): stable while
+            # h^2 (w2 + c G) + 2 h d - 2 h c < 4 (a linear test). Linear in c, so it holds
+            # for every c in [0, c_max] when it holds at both ends: the part below (negative
+            # damping) is checked with and without (sim.max_stable_dt). With h G < 2 it never
+            # binds: a leaf that follows the flow takes forward Euler steps along it.
+            return StabilityRates(aero * flow_gradient, -aero, (
+                ("drag (implicit) x the flow's gradient", aero * flow_gradient, -aero),))
         parts = (("aerodynamic drag", 0.0, aero),
                  ("drag rate x the flow's gradient", aero * flow_gradient, 0.0))
         if self.spring_integration == "implicit":

@@ -33,7 +33,8 @@ def _lengths(positions, leaves):
 
 def test_spring_integration_is_checked():
     verts, tris = ad.leaf_template()
-    with pytest.raises(ValueError, match="spring_integration must be 'explicit' or 'implicit'"):
+    with pytest.raises(ValueError,
+                       match="spring_integration must be 'explicit', 'implicit' or 'xpbd'"):
         ad.Leaves(verts[None], tris, 1e-4,
                   spring_integration="backward")  # pyright: ignore[reportArgumentType]
 
@@ -171,6 +172,134 @@ def test_gradients_match_finite_differences(x64):
     """d(final centroid and a vertex) / d(wind, stiffness) through 12 implicit steps of
     1/240 s, in float64, against central differences."""
     leaves = _leaves("implicit", n=1)
+
+    def loss(theta):
+        wind, stiffness = theta[0], theta[1]
+        flow = ad.Flow(wind=ad.Uniform(velocity=jnp.stack([wind, 0.0 * wind, 2.0 + 0 * wind])))
+        body = eqx.tree_at(lambda b: b.stiffness, leaves, stiffness * leaves.stiffness / 30.0)
+        traj = ad.simulate(ad.Scene(flow, {"leaves": body}), 12 * DT, DT, save_every=12,
+                           check_stability=False)
+        c = traj["leaves"].centroids[-1]
+        return jnp.sum(c[:, 0] * c[:, 2]) + jnp.sum(traj["leaves"].positions[-1, :, 0, 1])
+
+    theta = jnp.asarray([3.0, 30.0])
+    value_and_grad = jax.jit(jax.value_and_grad(loss))
+    _, grad = value_and_grad(theta)
+    for i, eps in enumerate((1e-4, 1e-2)):
+        e = jnp.zeros(2).at[i].set(eps)
+        fd = (value_and_grad(theta + e)[0] - value_and_grad(theta - e)[0]) / (2 * eps)
+        np.testing.assert_allclose(grad[i], fd, rtol=1e-5, atol=1e-9)
+
+
+# --- spring_integration="xpbd": compliant constraints and implicit drag ---------------------
+
+
+def test_xpbd_rest_shape_is_kept():
+    """At rest without forces nothing moves; falling through still air at one step per
+    1/240 s the edge lengths stay within 1%."""
+    leaves = _leaves("xpbd")
+    scene = ad.Scene(STILL, {"leaves": leaves}, gravity=(0.0, 0.0, 0.0))
+    traj = ad.simulate(scene, 0.5, DT, save_every=30)
+    np.testing.assert_allclose(traj["leaves"].positions[-1], leaves.positions, atol=1e-7)
+    falling = ad.simulate(ad.Scene(STILL, {"leaves": leaves}), 0.5, DT, save_every=30)
+    strain = _lengths(falling["leaves"].positions, leaves) / np.asarray(leaves.rest_lengths) - 1
+    assert np.all(np.isfinite(strain)) and np.abs(strain).max() < 0.01
+
+
+def test_xpbd_plucked_leaf_rings_down():
+    """The plucked leaf of test_plucked_leaf_rings_down with constraints: its elastic plus
+    kinetic energy falls below 2% within 0.5 s and never rises by more than 2% of its start
+    in a step (the mass-spring energy measured here is not what the constraint step keeps:
+    measured up to 1%)."""
+    verts, tris = ad.leaf_template(0.07, 0.05, 0.003)
+    plucked = verts.copy()
+    plucked[0, 2] += 0.005
+    rest = ad.Leaves(verts[None], tris, 2e-4, stiffness=K, damping=C)
+    leaves = ad.Leaves(plucked[None], tris, 2e-4, rest_lengths=rest.rest_lengths, stiffness=K,
+                       damping=C, normal_drag=0.0, tangential_drag=0.0,
+                       spring_integration="xpbd")
+    scene = ad.Scene(STILL, {"leaves": leaves}, gravity=(0.0, 0.0, 0.0))
+    traj = ad.simulate(scene, 0.5, DT)
+    stretch = _lengths(traj["leaves"].positions, leaves) - np.asarray(leaves.rest_lengths)
+    elastic = 0.5 * (np.asarray(leaves.stiffness) * stretch**2).sum(-1)[:, 0]
+    v = np.asarray(traj["leaves"].velocities)
+    kinetic = 0.5 * (np.asarray(leaves.masses)[None, :, :, None] * v**2).sum((-1, -2, -3))
+    energy = elastic + kinetic
+    assert energy[0] > 1e-6
+    assert np.all(np.diff(energy) <= 0.02 * energy[0])
+    assert energy[-1] < 0.02 * energy[0]
+
+
+@pytest.mark.parametrize(("flow", "tolerance"), [
+    (STILL, 0.02),
+    (ad.Flow(wind=ad.Uniform(velocity=[4.0, 0.0, 2.5])), 0.05)], ids=["falling", "blown"])
+def test_xpbd_matches_the_explicit_reference(flow, tolerance):
+    """Centroids over 0.25 s (as test_matches_the_explicit_reference) against explicit springs
+    at 32 substeps, at one step per 1/240 s."""
+    ref = _centroids(flow, "explicit", 32)
+    dev = np.linalg.norm(_centroids(flow, "xpbd", 1) - ref, axis=-1).max(0)
+    assert np.all(dev < tolerance), dev
+
+
+def test_xpbd_free_spin_keeps_its_angular_momentum():
+    """A leaf spinning freely at one step per 1/240 s keeps its angular momentum to float
+    rounding: the constraints' angular impulse is given back as a rigid spin (without it
+    the leaf lost 37% in 0.5 s)."""
+    verts, tris = ad.leaf_template(0.07, 0.05, 0.003)
+    vel = np.cross([3.0, 20.0, 8.0], verts - verts.mean(0))
+    leaves = ad.Leaves(verts[None], tris, 2e-4, velocities=vel[None], stiffness=K, damping=C,
+                       normal_drag=0.0, tangential_drag=0.0, spring_integration="xpbd")
+    traj = ad.simulate(ad.Scene(STILL, {"leaves": leaves}, gravity=(0.0, 0.0, 0.0)), 0.5, DT,
+                       save_every=120)
+    p, v = (np.asarray(a, np.float64)[:, 0] for a in (traj["leaves"].positions,
+                                                       traj["leaves"].velocities))
+    m = np.asarray(leaves.masses, np.float64)[0][:, None]
+    centre = (m * p).sum(1, keepdims=True) / m.sum()
+    momentum = np.cross(p - centre, m * v).sum(1)
+    np.testing.assert_allclose(momentum[-1], momentum[0], rtol=1e-5)
+    np.testing.assert_allclose((m * v).sum(1)[-1], (m * v).sum(1)[0], atol=1e-7)
+
+
+def test_xpbd_one_step_stays_finite_in_a_strong_vortex_core():
+    """The stretched leaves of test_one_step_stays_finite_in_a_strong_vortex_core with
+    constraints and implicit drag: finite at one step per 1/240 s and pulled back from twice
+    their rest lengths to within 50% (measured 39%: in the core the drag, at rates far
+    above 1/h, holds them stretched against four constraint passes; the implicit springs
+    reach 5% there, with the drag explicit)."""
+    core = ad.Flow(core=ad.SpiralVortex(centre=[[0.0, 0.0, 0.0]], strength=[8.0],
+                                        source_strength=[-6.0], core_radius=0.03))
+    rest = _leaves("xpbd", n=3, region=ad.Box(lo=[-0.02, -0.02, 1.0], hi=[0.02, 0.02, 1.1]))
+    centre = rest.positions.mean(1, keepdims=True)
+    leaves = dataclasses.replace(rest, positions=centre + 2.0 * (rest.positions - centre))
+    traj = ad.simulate(ad.Scene(core, {"leaves": leaves}), 0.5, DT, save_every=30,
+                       check_stability=False, throw=False)
+    assert bool(np.all(traj.finite))
+    ratio = _lengths(traj["leaves"].positions, leaves) / np.asarray(leaves.rest_lengths)
+    assert np.abs(ratio[-1] - 1).max() < 0.5
+
+
+def test_xpbd_stability_check():
+    """With constraints and implicit drag the cyclone bin passes at one step per 1/240 s
+    (explicit: 5); the check then names the implicit drag against the flow's gradient and
+    the ground, and is checked at both ends of the drag's rates (sim.max_stable_dt)."""
+    scene, _ = ad.scenes.get("cyclone_bin", n=4)
+    xpbd = eqx.tree_at(lambda s: s.bodies["leaves"], scene,
+                       dataclasses.replace(scene["leaves"], spring_integration="xpbd"))
+    rates = sim.stability_rates(xpbd)
+    assert ad.scenes.stable_substeps(xpbd, DT) == 1
+    names = [name for name, _, _ in rates.parts]
+    assert names == ["'leaves' drag (implicit) x the flow's gradient", "ground contact"]
+    ground = sim.max_stable_dt(sim.StabilityRates(*rates.parts[1][1:]))
+    assert sim.max_stable_dt(rates) == pytest.approx(min(ground, sim.max_stable_dt(
+        sim.StabilityRates(rates.omega2, rates.damping))))
+    with pytest.raises(ValueError, match="limited by 'leaves' drag \\(implicit\\)"):
+        ad.simulate(xpbd, 4.0, 2 * DT)
+
+
+def test_xpbd_gradients_match_finite_differences(x64):
+    """d(final centroid and a vertex) / d(wind, stiffness) through 12 steps of 1/240 s with
+    constraints, in float64, against central differences."""
+    leaves = _leaves("xpbd", n=1)
 
     def loss(theta):
         wind, stiffness = theta[0], theta[1]
