@@ -246,8 +246,17 @@ def test_the_animation_moves_a_carried_bin(tmp_path):
                              if (a.get_gid() or "").startswith(f"frame:{n}:obstacle")])
         spans.append((xs.min(), xs.max()))
     np.testing.assert_allclose(np.subtract(spans[1], spans[0]), [2.0, 2.0], atol=0.08)
+    # a see-through bin's mouth on the rig is drawn where the rig is at each frame
+    mouth = ad.Capture("p", ad.Disk([0.0, 0.0, 0.5], [0.0, 0.0, 1.0], 0.3), by=1.0, rig="cart")
+    still, moving = animation._split_moving([mouth])
+    assert not still and list(moving) == ["mouth (bin)"]
+    rims = [animation._draw_moving(ax, mouth, "xz", t, animation.rigs_of(traj), "m")
+            for t in (0.0, 1.0)]
+    centre = [np.mean(np.concatenate([np.asarray(a.get_xdata()) for a in r
+                                      if hasattr(a, "get_xdata")])) for r in rims]
+    assert centre[1] - centre[0] == pytest.approx(2.0, abs=0.05)
     path = animation.animate(traj, "p", tmp_path / "a.gif", frames=3,
-                             targets=scene.placed_obstacles)
+                             targets=[mouth, *scene.placed_obstacles.values()])
     assert path.stat().st_size > 0
 
 

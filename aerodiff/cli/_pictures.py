@@ -121,9 +121,12 @@ def _limits(ax, lo: np.ndarray, hi: np.ndarray, to_scale: bool) -> None:
 
 
 def _centroids(trajs: Sequence[Trajectory], scene: Scene) -> np.ndarray:
-    """The finite centroids (P, 3) of every body group of the scene in the trajectories."""
+    """The finite centroids (P, 3) of every body group of the scene in the trajectories,
+    and where the rigs went (their paths are drawn too)."""
     c = np.concatenate([np.asarray(t[k].centroids).reshape(-1, 3)
-                        for t in trajs for k in scene.bodies])
+                        for t in trajs for k in scene.bodies]
+                       + [np.asarray(p.positions, float) for t in trajs
+                          for p in t.rigs.values()])
     return c[np.all(np.isfinite(c), axis=-1)]
 
 

@@ -29,6 +29,8 @@ from ._outcomes import MET_COLOUR, UNMET_COLOUR, BodyOutcome, as_items, body_out
 from .leaf_meshes import LIGHT, add_leaf_collection, leaf_polygons
 from .outlines import OBSTACLE_COLOUR, draw_obstacle, regions, rig_paths, rigs_of
 
+_MOUTH_COLOUR = "tab:purple"  # a capture's, as plot.regions draws it
+
 
 def animate(traj: Trajectory, group: str, path, *, fps: float = 24, frames=None,
             size=(6, 4), dpi: int = 100, projection: str = "3d", progress: bool = True,
@@ -85,7 +87,7 @@ def animate(traj: Trajectory, group: str, path, *, fps: float = 24, frames=None,
     outcome = body_outcome(targets, traj, group)
     drawer = _Drawer(ax, shots, projection, group, color, light,
                      _leaf_scale(ax, shots, projection, scale, min_leaf_px), trail, outcome,
-                     moving)
+                     moving, rigs_of(traj))
     if legend:
         drawer.legend(drawer.scale)
     if projection != "3d":
@@ -134,8 +136,10 @@ def _shots(traj: Trajectory, group: str, frames, triangles) -> _Shots:
 
 
 def _split_moving(targets) -> tuple[list, dict]:
-    """The targets and still obstacles (drawn once), and the obstacles that move (a
-    Track's or a rig's: drawn at every frame's time) by name."""
+    """The targets and still obstacles (drawn once), and what moves, drawn at every
+    frame's time, by name: obstacles on a Track or a rig, and captures whose mouth rides on
+    a rig (the chasing bin)."""
+    from ..design import Capture
     from ..obstacles import AbstractObstacle
 
     named = targets.items() if isinstance(targets, dict) else \
@@ -144,9 +148,30 @@ def _split_moving(targets) -> tuple[list, dict]:
     for name, item in named:
         if isinstance(item, AbstractObstacle) and item.moves:
             moving[name or type(getattr(item, "obstacle", item)).__name__] = item
+        elif isinstance(item, Capture) and item.rig is not None:
+            moving[name or f"{item.name or 'mouth'} (bin)"] = item
         else:
             still.append(item)
     return still, moving
+
+
+def _draw_moving(ax, item, projection: str, t: float, rigs: dict, gid: str) -> list:
+    """An obstacle or a rigged capture where it is at time ``t`` s; the artists drawn."""
+    from ..design import Capture
+    from ..rigs import Rig
+
+    if not isinstance(item, Capture):
+        return draw_obstacle(ax, item, projection, gid, OBSTACLE_COLOUR, 0.6, "_nolegend_",
+                             t=t)
+    # the rigs frozen at t: the capture's mouth is drawn where its rig is now
+    now = {name: Rig(position=rig.pose(t)[0], heading=rig.pose(t)[1])
+           for name, rig in rigs.items()}
+    before = set(ax.get_children())
+    regions([item], ax, projection=projection, labels=False, rigs=now)
+    drawn = [a for a in ax.get_children() if a not in before]
+    for a in drawn:
+        a.set_label("_nolegend_")
+    return drawn
 
 
 def _figure(shots: _Shots, projection: str, size, dpi: int, ground, targets, legend: bool,
@@ -175,21 +200,31 @@ def _figure(shots: _Shots, projection: str, size, dpi: int, ground, targets, leg
         regions(targets, ax, projection=projection, labels=projection != "3d", rigs=rigs)
     if traj is not None:
         rig_paths(traj, ax, projection)
-    for name in moving or ():  # drawn frame by frame; the legend's entry once
-        ax.plot(*([] for _ in range(3 if projection == "3d" else 2)), ls="", marker="s",
-                color=OBSTACLE_COLOUR, alpha=0.6, label=f"{name} (obstacle, moving)")
+    from ..obstacles import AbstractObstacle
+
+    for name, item in (moving or {}).items():  # drawn frame by frame; the legend's entry once
+        solid = isinstance(item, AbstractObstacle)
+        ax.plot(*([] for _ in range(3 if projection == "3d" else 2)), ls="" if solid else "-",
+                marker="s" if solid else "", lw=2.2, alpha=0.6 if solid else 1.0,
+                color=OBSTACLE_COLOUR if solid else _MOUTH_COLOUR,
+                label=f"{name} (obstacle, moving)" if solid else f"{name} (moving)")
     label_axes(ax, projection)
-    framed = list(targets or []) + list((moving or {}).values())
+    framed = list(targets or []) + [m for m in (moving or {}).values()
+                                    if getattr(m, "rig", None) is None]
+    # the rigs' paths and what rides on them (a rigged capture: its mouth on the path)
+    rigged = [np.asarray(p.positions, float) + np.array([0.0, 0.0, 1.0]) * k
+              for p in (traj.rigs.values() if traj is not None else ()) for k in (0, 1)]
     if projection == "3d":
         equal_3d(ax, shots.everything)
     else:
-        _restore_limits(ax, projection, shots, framed)
+        _restore_limits(ax, projection, shots, framed, rigged)
     return fig, ax
 
 
-def _action_box(shots: _Shots, targets) -> tuple[np.ndarray, np.ndarray]:
+def _action_box(shots: _Shots, targets, extra=()) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) (3,) m: where the action is: the 0.5-99.5 percentiles of the centroids
-    along each axis and every target's region, padded by 8 % of the longer side."""
+    along each axis, every target's region and the ``extra`` points ((n, 3) arrays: the
+    rigs' paths), padded by 8 % of the longer side."""
     c = shots.centroids.reshape(-1, 3)
     c = c[np.all(np.isfinite(c), axis=-1)]
     if c.size == 0:
@@ -199,6 +234,8 @@ def _action_box(shots: _Shots, targets) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = np.percentile(c, 0.5, axis=0), np.percentile(c, 99.5, axis=0)
     for t_lo, t_hi in _target_boxes(targets):
         lo, hi = np.minimum(lo, t_lo), np.maximum(hi, t_hi)
+    for points in extra:
+        lo, hi = np.minimum(lo, points.min(0)), np.maximum(hi, points.max(0))
     pad = 0.08 * max(float(np.max(hi - lo)), 0.2)
     return lo - pad, hi + pad
 
@@ -230,10 +267,10 @@ def _target_boxes(targets) -> list[tuple[np.ndarray, np.ndarray]]:
     return boxes
 
 
-def _restore_limits(ax, projection: str, shots: _Shots, targets) -> None:
+def _restore_limits(ax, projection: str, shots: _Shots, targets, extra=()) -> None:
     """The action's box in view, widened along one axis to the Axes' shape (one scale)."""
     i, j = PROJECTIONS[projection]
-    lo, hi = _action_box(shots, targets)
+    lo, hi = _action_box(shots, targets, extra)
     (x0, x1), (y0, y1) = (lo[i], hi[i]), (lo[j], hi[j])
     bbox = ax.get_position()
     fig_w, fig_h = ax.figure.get_size_inches()
@@ -281,13 +318,13 @@ class _Drawer:
 
     def __init__(self, ax, shots: _Shots, projection: str, group: str, color, light,
                  scale: float, trail: bool, outcome: BodyOutcome | None = None,
-                 moving: dict | None = None):
+                 moving: dict | None = None, rigs: dict | None = None):
         from matplotlib.colors import to_rgba
 
         self.ax, self.shots, self.projection, self.group = ax, shots, projection, group
         self.color, self.light, self.scale = color, light, scale
         self.outcome = outcome
-        self.moving = dict(moving or {})
+        self.moving, self.rigs = dict(moving or {}), dict(rigs or {})
         n_bodies = shots.centroids.shape[1]
         if outcome is None:
             self.rgbs = np.tile(np.asarray(to_rgba(color)), (n_bodies, 1))
@@ -339,10 +376,9 @@ class _Drawer:
             artist.remove()
         self.drawn.clear()
         s = self.shots
-        for k, obstacle in enumerate(self.moving.values()):
-            self.drawn += draw_obstacle(self.ax, obstacle, self.projection,
-                                         f"frame:{n}:obstacle:{k}", OBSTACLE_COLOUR, 0.6,
-                                         "_nolegend_", t=float(s.times[n]))
+        for k, item in enumerate(self.moving.values()):
+            self.drawn += _draw_moving(self.ax, item, self.projection, float(s.times[n]),
+                                       self.rigs, f"frame:{n}:obstacle:{k}")
         groups = self._colour_groups()
         if s.triangles is not None:
             for k, (members, rgb) in enumerate(groups):
