@@ -277,3 +277,19 @@ def test_a_mouth_and_a_keep_out_zone_ride_on_a_rig():
     np.testing.assert_array_equal(np.asarray(zone.met(traj)), [False, True])
     with pytest.raises(ValueError, match="not a rig of the scene"):
         ad.Avoid("p", ad.Box([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]), rig="x").validate(scene, 0.6)
+
+
+def test_guardrails_place_a_rigged_mouth_where_its_rig_takes_it():
+    """The far-target and deadline checks measure a rigged Capture's mouth where the rig is
+    at the deadline: near bodies no warning, 40 m away both warnings."""
+    from aerodiff.design import guardrails
+
+    body = ad.Particles(jnp.array([[30.0, 0.0, 1.0]]))
+    mouth = ad.Disk([0.0, 0.0, 0.9], [0.0, 0.0, 1.0], 0.3)
+    for end, warned in ((30.0, False), (70.0, True)):
+        rig = ad.Rig(ad.Track([0.0, 1.0], [[30.0, 0.0, 0.0], [end, 0.0, 0.0]]))
+        scene = ad.Scene(ad.Flow(), {"p": body}, rigs={"cart": rig})
+        cap = ad.Capture("p", mouth, by=1.0, rig="cart")
+        far = guardrails.far_targets(scene, [cap]) + guardrails.unreachable_deadlines(
+            scene, [cap], 1.0)
+        assert bool(far) == warned, far

@@ -22,7 +22,8 @@ Before a solve (:func:`before_solve`):
   Path: to its nearest key point, less the tolerance);
 - :func:`unbounded_positions`: a free position (``POSITION_FIELDS``: a primitive's or a
   window region's ``centre``, a Track of them, a window Box's ``lo`` / ``hi``, bodies'
-  ``positions``) with an open bound side; for a tie, its first name carries the bounds;
+  ``positions``, a rig's ``position``) with an open bound side; for a tie, its first name
+  carries the bounds;
 - :func:`unreachable_deadlines`: a timed target (Keyframe at ``time``, Capture and Land
   ``by``, each key point of a Path at its time) farther from the nearest selected body than
   any body can travel by then: ``(U + v0) t + g t^2 / 2``, with U the flow's speed bound,
@@ -72,7 +73,7 @@ MIN_SIZE = 1.0
 """m: the smallest scene size, so that one body or a tight cluster (the path problem's 0.1 m
 ball) with a uniform flow does not make a target a metre or two away "far"."""
 
-POSITION_FIELDS = frozenset({"centre", "lo", "hi", "positions"})
+POSITION_FIELDS = frozenset({"centre", "lo", "hi", "positions", "position"})
 """Fields of the scene that are positions (m): what :func:`unbounded_positions` and
 :func:`far_moves` check. Directions (``axis``, ``normal``), velocities and strengths are not."""
 
@@ -157,28 +158,44 @@ def region_points(region: AbstractRegion) -> np.ndarray:
     return np.concatenate([ends - r, ends + r])
 
 
-def _region(target: AbstractTarget) -> AbstractRegion | None:
-    """The region of a Keyframe, Capture or Avoid (None for a Path)."""
+def _region(target: AbstractTarget, scene: Scene | None = None) -> AbstractRegion | None:
+    """The region of a Keyframe, Capture or Avoid (None for a Path), in world coordinates:
+    a Capture on a rig: its mouth where the rig is at the deadline (None for a zone on a
+    rig, which has no one place)."""
     region = getattr(target, "region", None)
+    if getattr(target, "rig", None) is not None:
+        if not isinstance(target, Capture) or scene is None:
+            return None
+        return target.mouth(scene.rigs)
     return region if isinstance(region, AbstractRegion) else None
 
 
-def _target_points(target: AbstractTarget) -> np.ndarray:
+def _target_points(target: AbstractTarget, scene: Scene | None = None) -> np.ndarray:
     if isinstance(target, Path):
         return np.asarray(target.points, float)
-    region = _region(target)
+    region = _region(target, scene)
     return np.zeros((0, 3)) if region is None else region_points(region)
 
 
 def _flow_centres(scene: Scene) -> np.ndarray:
-    """Every primitive centre of the flow (every keyframe of a Track), (n, 3) m."""
+    """Every primitive centre of the flow (every keyframe of a Track), (n, 3) m; a carried
+    group's where its rig is at each of the rig's keyframes."""
     parts = [np.zeros((0, 3))]
-    for group in scene.flow.groups.values():
+    carried = {part.split(".", 1)[1]: rig for rig in scene.rigs.values()
+               for part in rig.carries if part.startswith("flow.")}
+    for name, group in scene.flow.groups.items():
         c = getattr(group, "centre", None)
         if isinstance(c, Track):
             c = c.values
-        if c is not None:
-            parts.append(np.asarray(c, float).reshape(-1, 3))
+        if c is None:
+            continue
+        c = np.asarray(c, float).reshape(-1, 3)
+        if name in carried:
+            rig = carried[name]
+            times = rig.keyframe_times() if rig.keyframe_times().size else np.zeros(1)
+            c = np.concatenate([np.asarray(rig.to_world(jnp.asarray(c), t), float)
+                                for t in times])
+        parts.append(c)
     return np.concatenate(parts)
 
 
@@ -186,7 +203,7 @@ def scene_size(scene: Scene, targets: Sequence[AbstractTarget] = ()) -> float:
     """The diagonal (m) of the box around the bodies' initial centroids, the flow's
     primitive centres and the ``targets``' regions (Path: key points), at least MIN_SIZE."""
     pts = [initial_centroids(b) for b in scene.bodies.values()]
-    pts += [_flow_centres(scene)] + [_target_points(t) for t in _as_targets(targets)]
+    pts += [_flow_centres(scene)] + [_target_points(t, scene) for t in _as_targets(targets)]
     pts = np.concatenate(pts)
     return max(float(_norm(pts.max(0) - pts.min(0))), MIN_SIZE)
 
@@ -204,12 +221,13 @@ def _selected(scene: Scene, target: AbstractTarget) -> np.ndarray | None:
     return c[np.asarray(target.indices)]
 
 
-def _goal_distance(target: AbstractTarget, x: np.ndarray) -> np.ndarray:
+def _goal_distance(target: AbstractTarget, x: np.ndarray, scene: Scene | None = None
+                   ) -> np.ndarray:
     """Per body of ``x`` (B, 3): its distance to the target's goal, m (0 inside)."""
     if isinstance(target, Path):
         d = _norm(x[:, None, :] - np.asarray(target.points, float)[None]) - target.tolerance
         return np.maximum(d.min(1), 0.0)
-    region = _region(target)
+    region = _region(target, scene)
     if region is None:  # a target of another kind: no goal to measure
         return np.zeros(x.shape[0])
     return np.maximum(region_distance(region, x), 0.0)
@@ -230,7 +248,7 @@ def far_targets(scene: Scene, targets: Sequence[AbstractTarget]) -> list[str]:
         if x is None:
             continue
         size = scene_size(scene) if size is None else size
-        d = float(_goal_distance(t, x).min())
+        d = float(_goal_distance(t, x, scene).min())
         if d > FAR_FACTOR * size:
             out.append(
                 f"{t.label}: its goal is {_m(d)} from the nearest body of {t.bodies!r} at the "
@@ -285,12 +303,13 @@ def reach(speed: float, gravity: float, t: float) -> float:
     return speed * t + 0.5 * gravity * t * t
 
 
-def _deadlines(target: AbstractTarget, x: np.ndarray) -> Iterator[tuple[str, float, float]]:
+def _deadlines(target: AbstractTarget, x: np.ndarray, scene: Scene | None = None
+               ) -> Iterator[tuple[str, float, float]]:
     """(what, time, distance) of each timed goal of ``target`` for bodies at ``x``."""
     if isinstance(target, Keyframe):
-        yield "its region", target.time, float(_goal_distance(target, x).min())
+        yield "its region", target.time, float(_goal_distance(target, x, scene).min())
     elif isinstance(target, Capture | Land):
-        yield "its region", target.by, float(_goal_distance(target, x).min())
+        yield "its region", target.by, float(_goal_distance(target, x, scene).min())
     elif isinstance(target, Path):
         points, times = np.asarray(target.points, float), np.asarray(target.times, float)
         d = _norm(x[:, None, :] - points[None]).min(0) - target.tolerance
@@ -313,7 +332,7 @@ def unreachable_deadlines(scene: Scene, targets: Sequence[AbstractTarget],
         if x is None:
             continue
         v0 = _initial_speed(scene.bodies[target.bodies])
-        for what, t, d in _deadlines(target, x):
+        for what, t, d in _deadlines(target, x, scene):
             t = min(float(t), float(t1))
             far = reach(flow_speed + v0, g, max(t, 0.0))
             if d > far:
