@@ -9,6 +9,7 @@ median and the worst are reported in JSON.
     python benchmarks/bench_preview.py                    # cyclone_bin, 100 point leaves
     python benchmarks/bench_preview.py --body leaves      # 100 six-triangle leaves
     python benchmarks/bench_preview.py --no-streamlines
+    python benchmarks/bench_preview.py --body leaves --springs xpbd   # Leaves(spring_integration)
 
 The issue's bar: 200 ms per change at 100 leaves.
 """
@@ -38,9 +39,18 @@ def main(argv=None) -> dict:
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--changes", type=int, default=12)
     ap.add_argument("--no-streamlines", action="store_true")
+    ap.add_argument("--springs", choices=("explicit", "implicit", "xpbd"), default=None,
+                    help="the six-triangle leaves' spring_integration (default as drawn)")
     args = ap.parse_args(argv)
 
     scene, settings = ad.scenes.get("cyclone_bin", n=args.n, body=args.body)
+    if args.springs is not None and args.body == "leaves":
+        import dataclasses
+
+        import equinox as eqx
+
+        leaves = dataclasses.replace(scene["leaves"], spring_integration=args.springs)
+        scene = eqx.tree_at(lambda s: s.bodies["leaves"], scene, leaves)
     params = {"flow.cyclone.strength": (-10.0, 10.0), "flow.wind.velocity[0]": (0.0, 6.0)}
     t0 = time.perf_counter()
     pv = Preview(scene, params, t1=settings.t1, dt=settings.dt,
@@ -72,6 +82,8 @@ def main(argv=None) -> dict:
         "benchmark": "preview",
         "scene": "cyclone_bin",
         "body": args.body,
+        "springs": args.springs,
+        "substeps": pv.substeps,
         "n": args.n,
         "streamlines": not args.no_streamlines,
         "steps": round(settings.t1 / settings.dt) * pv.substeps,
