@@ -17,6 +17,7 @@ from ..rigs import Rig
 from ..scene import Scene
 from ..tracks import Track
 from ._bodies import draw_bodies, recipes, stable_settings
+from ._cyclone_bin import PARTICLE_COUNT
 from ._registry import register, register_problem
 
 CHASE_MOUTH = Disk(centre=[0.0, 0.0, 0.9], normal=[0.0, 0.0, 1.0], radius=0.3)
@@ -81,7 +82,10 @@ def chase(n: int | None = None, seed: int = 0, small: bool = False,
     The bin is see-through (as in the paper): leaves pass through its wall.
 
     Arguments:
-        n: number of bodies; default 100 (when ``small``: 12 leaves or 30 particle leaves).
+        n: number of bodies; default 100 leaves or :data:`PARTICLE_COUNT` (300) particle
+            leaves, whose least-squares loss over 100 has local minima the solve stops in
+            (as the cyclone bin's; measured in ``benchmarks/README.md``, "The chase"); when
+            ``small``: 12 leaves or 30 particle leaves.
         seed: random seed of the bodies.
         small: the test size.
         body: ``"leaves"`` (six-triangle leaves) or ``"particles"`` (particle leaves).
@@ -91,7 +95,8 @@ def chase(n: int | None = None, seed: int = 0, small: bool = False,
         stable substeps.
     """
     if n is None:
-        n = 100 if not small else 12 if body == "leaves" else 30
+        n = (100 if body == "leaves" else PARTICLE_COUNT) if not small else \
+            12 if body == "leaves" else 30
     bodies = draw_bodies(body, n, seed, _chase_patch(), flat=True)
     scene = Scene(flow=_chase_flow(), bodies={"leaves": bodies}, ground=Ground(height=0.0),
                   rigs={"cart": _chase_rig()})
