@@ -227,8 +227,8 @@ def _solve_inertia(trace, outer, b):
     elementwise expression: a batched 3 x 3 solve is a LAPACK call per leaf on the CPU).
     Scaled by the trace first: a leaf's det I ~ (m r^2)^3 ~ 1e-20 kg^3 m^6, whose square in
     the gradient underflowed float32 (non-finite gradients)."""
-    outer = outer / trace
-    b = b / trace
+    outer = outer / trace[None, None]
+    b = b / trace[None]
     trace = jnp.ones_like(trace)
     i = [[(trace if a == c else 0.0) - outer[a, c] for c in range(3)] for a in range(3)]
     cof = [[i[(a + 1) % 3][(c + 1) % 3] * i[(a + 2) % 3][(c + 2) % 3]

@@ -292,7 +292,7 @@ def test_xpbd_stability_check():
     ground = sim.max_stable_dt(sim.StabilityRates(*rates.parts[1][1:]))
     assert sim.max_stable_dt(rates) == pytest.approx(min(ground, sim.max_stable_dt(
         sim.StabilityRates(rates.omega2, rates.damping))))
-    with pytest.raises(ValueError, match="limited by 'leaves' drag \\(implicit\\)"):
+    with pytest.raises(ValueError, match=r"limited by .*'leaves' drag \(implicit\) x the"):
         ad.simulate(xpbd, 4.0, 2 * DT)
 
 
