@@ -75,7 +75,7 @@ SIGNATURES = {
         'rest_lengths=None, stiffness=1.0, damping=0.001, normal_drag=1.5, '
         "tangential_drag=0.2, normal_force: 'NormalForce' = 'paper', "
         "axis_vertices: 'tuple[int, int] | None' = None, spring_integration: "
-        "'SpringIntegration' = 'explicit')"
+        "'SpringIntegration' = 'explicit', constraint_iterations: 'int' = 4)"
     ),
     'aerodiff.LineDoublet': (
         "(centre: 'Parameter', moment: 'Parameter', axis: 'Parameter | None' = "

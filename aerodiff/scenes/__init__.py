@@ -29,6 +29,7 @@ from .._problem import Problem as Problem
 from .._problem import Settings as Settings
 from .._problem import success as success
 from ._bodies import LEAF_SPRINGS as LEAF_SPRINGS
+from ._bodies import PARTICLE_COUNT as PARTICLE_COUNT
 from ._registry import ProblemFactory as ProblemFactory
 from ._registry import SceneFactory as SceneFactory
 from ._registry import describe as describe

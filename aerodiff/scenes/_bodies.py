@@ -19,6 +19,22 @@ from ._registry import stable_substeps
 LEAF_SPRINGS = {"stiffness": 30.0, "damping": 0.01}
 """The built-in scenes' leaf springs: stiffness N/m, damping N s/m (for :meth:`Leaves.random`)."""
 
+PARTICLE_COUNT = 300
+"""Particle leaves in the full-size bin scenes (``cyclone_bin``, ``chase``; six-triangle
+leaves: 100). Particles are cheap, and the least-squares loss of 100 of them has a local
+minimum that the solve stops in (cyclone bin: caught 79-80%, held out 74-83% on the quick
+robustness protocol); over 300 it went on to 91-94% caught, 91-94% held out
+(``benchmarks/README.md``, "Robustness": why)."""
+
+
+def default_count(body: str, small: bool) -> int:
+    """The bin scenes' number of bodies: 100 leaves or :data:`PARTICLE_COUNT` particle
+    leaves; at the test size 12 leaves or 30 particles (fewer would leave a solve too few
+    residuals to go on)."""
+    if small:
+        return 12 if body == "leaves" else 30
+    return 100 if body == "leaves" else PARTICLE_COUNT
+
 
 def check_body(body: str) -> str:
     """``body`` if it is a kind of body group (:data:`aerodiff.body.BODY_KINDS`)."""

@@ -16,8 +16,7 @@ from ..geometry import Box, Disk
 from ..rigs import Rig
 from ..scene import Scene
 from ..tracks import Track
-from ._bodies import draw_bodies, recipes, stable_settings
-from ._cyclone_bin import PARTICLE_COUNT
+from ._bodies import default_count, draw_bodies, recipes, stable_settings
 from ._registry import register, register_problem
 
 CHASE_MOUTH = Disk(centre=[0.0, 0.0, 0.9], normal=[0.0, 0.0, 1.0], radius=0.3)
@@ -95,8 +94,7 @@ def chase(n: int | None = None, seed: int = 0, small: bool = False,
         stable substeps.
     """
     if n is None:
-        n = (100 if body == "leaves" else PARTICLE_COUNT) if not small else \
-            12 if body == "leaves" else 30
+        n = default_count(body, small)
     bodies = draw_bodies(body, n, seed, _chase_patch(), flat=True)
     scene = Scene(flow=_chase_flow(), bodies={"leaves": bodies}, ground=Ground(height=0.0),
                   rigs={"cart": _chase_rig()})

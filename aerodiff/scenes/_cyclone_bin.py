@@ -15,7 +15,7 @@ from ..flow.window import Window
 from ..geometry import Box, Disk
 from ..obstacles import Bin
 from ..scene import Scene
-from ._bodies import draw_bodies, recipes, stable_settings
+from ._bodies import default_count, draw_bodies, recipes, stable_settings
 from ._registry import register, register_problem
 
 BIN_MOUTH = Disk(centre=[0.0, 0.0, 0.9], normal=[0.0, 0.0, 1.0], radius=0.3)
@@ -58,13 +58,6 @@ def _cyclone_flow(wind=3.0, updraft=3.5, updraft_top=(-1.5, 1.5, 1.5), swirl=2.0
         inhale=PointSource(centre=np.array([[0.0, 0.0, sink_height]]),
                            strength=np.array([inhale]), core_radius=0.5),
     )
-
-
-PARTICLE_COUNT = 300
-"""Particle leaves in the full-size ``cyclone_bin`` scene (six-triangle leaves: 100). Particles
-are cheap, and the least-squares loss of 100 of them has a local minimum that the solve
-stops in (caught 79-80%, held out 74-83% on the quick robustness protocol); over 300 it went
-on to 91-94% caught, 91-94% held out (``benchmarks/README.md``, "Robustness": why)."""
 
 
 def _cyclone_patch() -> Box:
@@ -113,8 +106,7 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
         stable substeps.
     """
     if n is None:
-        n = (100 if body == "leaves" else PARTICLE_COUNT) if not small else \
-            12 if body == "leaves" else 30
+        n = default_count(body, small)
     bodies = draw_bodies(body, n, seed, _cyclone_patch(), flat=True)
     scene = Scene(flow=_cyclone_flow(), bodies={"leaves": bodies}, ground=Ground(height=0.0),
                   obstacles={"bin": BIN} if solid else None)

@@ -168,17 +168,18 @@ def test_stability_check_drops_the_springs():
     assert "spring_integration='implicit'" in str(err.value)
 
 
-def test_gradients_match_finite_differences(x64):
-    """d(final centroid and a vertex) / d(wind, stiffness) through 12 implicit steps of
-    1/240 s, in float64, against central differences."""
-    leaves = _leaves("implicit", n=1)
+@pytest.mark.parametrize("mode", ["implicit", "xpbd"])
+def test_gradients_match_finite_differences(x64, mode):
+    """d(final centroid and a vertex) / d(wind, stiffness) through 12 steps of 1/240 s
+    (implicit springs; xpbd's constraints), in float64, against central differences."""
+    leaves = _leaves(mode, n=1)
 
     def loss(theta):
         wind, stiffness = theta[0], theta[1]
         flow = ad.Flow(wind=ad.Uniform(velocity=jnp.stack([wind, 0.0 * wind, 2.0 + 0 * wind])))
         body = eqx.tree_at(lambda b: b.stiffness, leaves, stiffness * leaves.stiffness / 30.0)
         traj = ad.simulate(ad.Scene(flow, {"leaves": body}), 12 * DT, DT, save_every=12,
-                           check_stability=False)
+                           check_stability=False, checkpoint="none")
         c = traj["leaves"].centroids[-1]
         return jnp.sum(c[:, 0] * c[:, 2]) + jnp.sum(traj["leaves"].positions[-1, :, 0, 1])
 
@@ -294,26 +295,3 @@ def test_xpbd_stability_check():
         sim.StabilityRates(rates.omega2, rates.damping))))
     with pytest.raises(ValueError, match=r"limited by .*'leaves' drag \(implicit\) x the"):
         ad.simulate(xpbd, 4.0, 2 * DT)
-
-
-def test_xpbd_gradients_match_finite_differences(x64):
-    """d(final centroid and a vertex) / d(wind, stiffness) through 12 steps of 1/240 s with
-    constraints, in float64, against central differences."""
-    leaves = _leaves("xpbd", n=1)
-
-    def loss(theta):
-        wind, stiffness = theta[0], theta[1]
-        flow = ad.Flow(wind=ad.Uniform(velocity=jnp.stack([wind, 0.0 * wind, 2.0 + 0 * wind])))
-        body = eqx.tree_at(lambda b: b.stiffness, leaves, stiffness * leaves.stiffness / 30.0)
-        traj = ad.simulate(ad.Scene(flow, {"leaves": body}), 12 * DT, DT, save_every=12,
-                           check_stability=False)
-        c = traj["leaves"].centroids[-1]
-        return jnp.sum(c[:, 0] * c[:, 2]) + jnp.sum(traj["leaves"].positions[-1, :, 0, 1])
-
-    theta = jnp.asarray([3.0, 30.0])
-    value_and_grad = jax.jit(jax.value_and_grad(loss))
-    _, grad = value_and_grad(theta)
-    for i, eps in enumerate((1e-4, 1e-2)):
-        e = jnp.zeros(2).at[i].set(eps)
-        fd = (value_and_grad(theta + e)[0] - value_and_grad(theta - e)[0]) / (2 * eps)
-        np.testing.assert_allclose(grad[i], fd, rtol=1e-5, atol=1e-9)

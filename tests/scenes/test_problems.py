@@ -139,7 +139,7 @@ def test_cyclone_bodies_start_on_the_ground_2_to_6_m_from_the_bin(cyclone_leaves
 def test_full_size_cyclone_bin_draws_300_particles_and_100_leaves():
     """Particles are cheap, and a solve on 100 of them fits one draw's chance flights: the
     full-size problem draws PARTICLE_COUNT (held out alike), leaves stay at 100."""
-    from aerodiff.scenes._cyclone_bin import PARTICLE_COUNT
+    from aerodiff.scenes import PARTICLE_COUNT
 
     particles, _ = scenes.get("cyclone_bin", body="particles")
     assert particles["leaves"].count == PARTICLE_COUNT == 300
