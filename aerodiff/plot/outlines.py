@@ -117,8 +117,8 @@ def regions(items, ax=None, *, projection: str = "xz", color=None, alpha: float 
         drawn = region if mouth is None else mouth
         _draw_region(ax, drawn, projection, gid, c, alpha, legend=legend,
                      edge=dict(lw=2.2) if bin_mouth else None)
-        if bin_mouth and isinstance(region, Disk):
-            _draw_bin(ax, drawn, projection, f"{gid}:bin", c)  # where a rig put the mouth
+        if mouth is not None and isinstance(region, Disk):
+            _draw_bin(ax, mouth, projection, f"{gid}:bin", c)  # where a rig put the mouth
         region = drawn
         if labels:
             _label(ax, _region_anchor(region), projection, text, color=c, gid=gid)
