@@ -86,9 +86,7 @@ class Rig(eqx.Module):
     def to_local(self, X: Components, t) -> Components:
         """World points given as components (X, Y, Z) (any shape) in the rig's coordinates."""
         p, psi = self.pose(t)
-        c, s = jnp.cos(psi), jnp.sin(psi)
-        dx, dy = X[0] - p[0], X[1] - p[1]
-        return c * dx + s * dy, c * dy - s * dx, X[2] - p[2]
+        return in_frame(X, (p[0], p[1], p[2]), psi)
 
     def vector_to_world(self, V: Components, t) -> Components:
         """A vector's rig components (u, v, w) turned into world components."""
@@ -129,6 +127,15 @@ class Rig(eqx.Module):
     def path(self, times) -> tuple[Float[Array, "F 3"], Float[Array, " F"]]:
         """Origins (F, 3) m and headings (F,) rad at ``times`` (F,) s: what plots draw."""
         return jax.vmap(self.pose)(jnp.asarray(times))
+
+
+def in_frame(X: Components, origin: Components, heading) -> Components:
+    """World points as components (X, Y, Z) in the frame at ``origin`` (components) turned
+    by ``heading`` rad about +z; every argument broadcasts (a rig at one time, or the poses
+    a trajectory saved per frame)."""
+    c, s = jnp.cos(heading), jnp.sin(heading)
+    dx, dy = X[0] - origin[0], X[1] - origin[1]
+    return c * dx + s * dy, c * dy - s * dx, X[2] - origin[2]
 
 
 def carried_by(rigs: dict[str, Rig], owner: str) -> dict[str, str]:

@@ -59,6 +59,7 @@ from ..body.base import AbstractBody
 from ..body.leaves import Leaves
 from ..body.particles import Particles
 from ..geometry import AbstractRegion, Box, Cylinder
+from ..rigs import carried_by
 from ..scene import Scene
 from ..tracks import Track
 from .catalogue import LeafPath, field_name, is_times, value_at
@@ -181,8 +182,7 @@ def _flow_centres(scene: Scene) -> np.ndarray:
     """Every primitive centre of the flow (every keyframe of a Track), (n, 3) m; a carried
     group's where its rig is at each of the rig's keyframes."""
     parts = [np.zeros((0, 3))]
-    carried = {part.split(".", 1)[1]: rig for rig in scene.rigs.values()
-               for part in rig.carries if part.startswith("flow.")}
+    carried = {group: scene.rigs[rig] for group, rig in carried_by(scene.rigs, "flow").items()}
     for name, group in scene.flow.groups.items():
         c = getattr(group, "centre", None)
         if isinstance(c, Track):

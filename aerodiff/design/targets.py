@@ -39,6 +39,7 @@ from .._numerics import safe_norm, unit
 from ..body.leaves import Leaves, quaternion_to_matrix
 from ..geometry import AbstractRegion, Box, Cylinder, Disk, Point, Sphere
 from ..obstacles import AbstractObstacle, Bin
+from ..rigs import carried_by, in_frame
 from ..sim import Trajectory
 from ..tracks import catmull_rom, interpolate
 
@@ -692,8 +693,7 @@ class Capture(AbstractTarget):
     def _check_rig(self, scene) -> None:
         """The named rig is the scene's and carries this bin; a carried bin names its rig."""
         rigs = getattr(scene, "rigs", {})
-        carried = {name: rig for rig in rigs for name in
-                   (p.split(".", 1)[1] for p in rigs[rig].carries if p.startswith("obstacles."))}
+        carried = carried_by(rigs, "obstacles")
         mine = [name for name, o in scene.obstacles.items()
                 if name in carried and _same(o, self.region)]
         if self.rig is None:
@@ -769,10 +769,10 @@ def _in_rig_frame(rig: str | None, traj: Trajectory, c: Float[Array, "F B 3"]
     if rig is None:
         return c
     path = traj.rigs[rig]
-    c = c - path.positions[:, None, :]
-    cos, sin = (f(path.headings)[:, None] for f in (jnp.cos, jnp.sin))
-    return jnp.stack([cos * c[..., 0] + sin * c[..., 1], cos * c[..., 1] - sin * c[..., 0],
-                      c[..., 2]], -1)
+    origin = tuple(path.positions[:, None, i] for i in range(3))  # (F, 1) each
+    local = in_frame((c[..., 0], c[..., 1], c[..., 2]), (origin[0], origin[1], origin[2]),
+                     path.headings[:, None])
+    return jnp.stack(local, -1)
 
 
 def _in_bin_frame(bin_: Bin, traj: Trajectory, c: Float[Array, "F B 3"]

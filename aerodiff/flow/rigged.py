@@ -40,11 +40,14 @@ class RiggedFlow(AbstractField):
 
     def velocity_terms(self, X: Components, t) -> Components:
         carried = self.carried
+        local: dict[str, Components] = {}  # the points in each rig's frame, once per rig
         acc: Components | None = None
         for name, group in self.flow.groups.items():
             if name in carried:
                 rig = self.rigs[carried[name]]
-                u, v, w = rig.vector_to_world(group.velocity_terms(rig.to_local(X, t), t), t)
+                if carried[name] not in local:
+                    local[carried[name]] = rig.to_local(X, t)
+                u, v, w = rig.vector_to_world(group.velocity_terms(local[carried[name]], t), t)
             else:
                 u, v, w = group.velocity_terms(X, t)
             acc = (u, v, w) if acc is None else (acc[0] + u, acc[1] + v, acc[2] + w)
