@@ -33,7 +33,7 @@ from ._checks import (
     check_positive,
     is_concrete,
 )
-from ._numerics import safe_norm, unit
+from ._numerics import perpendicular_frame, safe_norm, unit
 from .geometry import AbstractRegion, Box, Cylinder, Disk
 from .rigs import Rig, carried_by
 from .tracks import Track
@@ -204,6 +204,36 @@ class AbstractObstacle(AbstractRegion):
         None for an unbounded one, a plane): what pictures frame."""
         return None
 
+    @property
+    def deflects(self) -> bool:
+        """Whether the wind goes around (or along) this obstacle: made with ``deflect=True``."""
+        return bool(getattr(self, "deflect", False))
+
+    def surface(self) -> tuple[Float[Array, "V 3"], np.ndarray]:
+        """The closed, outward-wound triangle mesh a deflecting obstacle's source panels lie
+        on (``aerodiff.flow.deflection``), in the obstacle's own frame (origin at its
+        position): vertices (V, 3) m, differentiable in its size, and faces (F, 3) int, cut
+        to about ``panel_size`` m."""
+        raise ValueError(f"a {type(self).__name__} has no panel surface: it cannot deflect the "
+                         "wind")
+
+    def panel_surface(self):
+        """What a deflecting obstacle's panels lie on, in its own frame: a
+        :class:`~aerodiff.flow.deflection.PanelSurface` (source panels on the closed
+        :meth:`surface` unless the shape says otherwise)."""
+        from .flow.deflection import PanelSurface
+
+        vertices, faces = self.surface()
+        return PanelSurface("source", vertices, faces)
+
+    def surface_to_world(self, vertices: Float[Array, "V 3"], t) -> Float[Array, "V 3"]:
+        """Points of :meth:`surface` (V, 3) where the obstacle puts them at time ``t`` s."""
+        field = self._pose_field()
+        if field is None:
+            return vertices
+        position = getattr(self, field)
+        return vertices + (position(t) if isinstance(position, Track) else position)[None, :]
+
     def accelerations(self, x, v, h, t=0.0) -> tuple[Array, Array, Array]:
         """Contact acceleration (m/s^2) of points given as components x, v (3-tuples of
         arrays of shape S), for a step of h s from time t s."""
@@ -220,6 +250,42 @@ def _contact(owner: str, contact) -> Contact:
     if not isinstance(contact, Contact):
         raise TypeError(f"{owner}.contact must be an aerodiff.Contact, got {contact!r}")
     return contact
+
+
+def _deflect(owner: str, deflect) -> bool:
+    if not isinstance(deflect, bool):
+        raise TypeError(f"{owner}.deflect must be True or False, got {deflect!r}")
+    return deflect
+
+
+def _panel_size(owner: str, panel_size, deflect: bool) -> float | None:
+    """A positive number of metres, or None (the default: about 16 panels round the
+    obstacle); only meaningful with ``deflect=True``."""
+    if panel_size is None:
+        return None
+    if isinstance(panel_size, bool):
+        raise TypeError(f"{owner}.panel_size must be a length in m, got {panel_size!r}")
+    try:
+        value = float(np.asarray(panel_size))
+    except (TypeError, ValueError):
+        raise TypeError(f"{owner}.panel_size must be a length in m, got {panel_size!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{owner}.panel_size must be a positive length in m, got {value!r}")
+    if not deflect:
+        raise ValueError(f"{owner}.panel_size is the size of the panels of a deflecting "
+                         "obstacle: pass deflect=True with it")
+    return value
+
+
+def _pieces(length, panel_size: float, least: int = 1) -> int:
+    """How many panels of at most ``panel_size`` m cut a length (concrete, m)."""
+    return max(least, int(np.ceil(float(length) / panel_size - 1e-9)))
+
+
+def _concrete(owner: str, values) -> None:
+    if not is_concrete(values):
+        raise ValueError(f"{owner}(deflect=True) needs concrete sizes when it is made: its "
+                         "panels are counted from them (make the obstacle outside jit)")
 
 
 def _box_distance(q, rounding: ArrayLike = 0.0):
@@ -258,26 +324,64 @@ class PlaneObstacle(AbstractObstacle):
         return jnp.sum((x - _fixed(self.point)) * unit(self.normal))
 
 
+# a deflecting sphere's point sources lie this many edge lengths of its icosphere inside it
+SPHERE_DEPTH = 1.5
+
+
 class SphereObstacle(AbstractObstacle):
     """A solid ball of ``radius`` (m) around ``centre`` (3,) m.
 
-    With ``deflect=True`` the wind goes around it (``Scene.wind`` adds the flow's images
-    in the sphere, ``aerodiff.flow.images.SphereDeflected``: uniform streams and point
-    sources so far)."""
+    With ``deflect=True`` the wind goes around it: alone in a flow of uniform streams and
+    compact point sources, ``Scene.wind`` adds the flow's images in the sphere (Weiss's
+    theorem, ``aerodiff.flow.images.SphereDeflected``, exact); otherwise (other kinds,
+    windows, a moving sphere, other deflecting obstacles) source panels on an icosphere of
+    about ``panel_size`` m (default: 320 faces; ``aerodiff.flow.deflection``)."""
 
     centre: Float[Array, "3"] | Track
     radius: Float[Array, ""]
     contact: Contact
     deflect: bool = eqx.field(static=True)
+    panel_size: float | None = eqx.field(static=True)
+    panel_counts: tuple[int, ...] = eqx.field(static=True)
 
-    def __init__(self, centre, radius, contact: Contact | None = None, deflect: bool = False):
+    def __init__(self, centre, radius, contact: Contact | None = None, deflect: bool = False,
+                 panel_size: float | None = None):
         self.centre = _position("SphereObstacle.centre", centre)
         self.radius = as_float_array("SphereObstacle.radius", radius, ())
         check_positive("SphereObstacle.radius", self.radius)
         self.contact = _contact("SphereObstacle", contact)
-        if not isinstance(deflect, bool):
-            raise TypeError(f"SphereObstacle.deflect must be True or False, got {deflect!r}")
-        self.deflect = deflect
+        self.deflect = _deflect("SphereObstacle", deflect)
+        self.panel_size = _panel_size("SphereObstacle", panel_size, deflect)
+        self.panel_counts = ()
+        if deflect:
+            subdivisions = 2
+            if self.panel_size is not None:
+                _concrete("SphereObstacle", self.radius)
+                # an icosphere's edges are about 1.1 radius / 2^s
+                subdivisions = max(0, int(np.ceil(np.log2(1.1 * float(self.radius)
+                                                          / self.panel_size))))
+            self.panel_counts = (subdivisions,)
+
+    def surface(self):
+        """An icosphere of :attr:`radius` (20 4^s faces, s from ``panel_size``)."""
+        from .flow.panels import icosphere
+
+        unit_vertices, faces = icosphere(self.panel_counts[0] if self.panel_counts else 2)
+        return jnp.asarray(unit_vertices, self.radius.dtype) * self.radius, faces
+
+    def panel_surface(self):
+        """Point sources under the icosphere's vertices (on the sphere), at a depth of
+        SPHERE_DEPTH edge lengths (at most 0.9 radius): the field is smooth on the sphere,
+        so |v . n| stays small between the collocation points too."""
+        from .flow.deflection import PanelSurface
+        from .flow.panels import icosphere
+
+        unit_vertices, faces = icosphere(self.panel_counts[0] if self.panel_counts else 2)
+        unit = jnp.asarray(unit_vertices, self.radius.dtype)
+        edge = float(np.median(np.linalg.norm(unit_vertices[faces[:, 0]]
+                                              - unit_vertices[faces[:, 1]], axis=-1)))
+        depth = min(SPHERE_DEPTH * edge, 0.9) * self.radius
+        return PanelSurface("points", unit * self.radius, faces, normals=unit, depth=depth)
 
     def _distance(self, x):
         return safe_norm(x - _fixed(self.centre)) - self.radius
@@ -290,14 +394,23 @@ class SphereObstacle(AbstractObstacle):
 class BoxObstacle(AbstractObstacle):
     """An axis-aligned solid box around ``centre`` (3,) m with full edge lengths ``size``
     (3,) m, its edges and corners rounded with radius ``rounding`` m (0 for sharp ones,
-    at most half the smallest size)."""
+    at most half the smallest size).
+
+    With ``deflect=True`` the wind goes around it: source panels on its (sharp) sides,
+    squares of about ``panel_size`` m (default: 4 along the longest edge;
+    ``aerodiff.flow.deflection``). The exact flow is singular at a box's edges; the
+    panels' is finite there."""
 
     centre: Float[Array, "3"] | Track
     size: Float[Array, "3"]
     rounding: Float[Array, ""]
     contact: Contact
+    deflect: bool = eqx.field(static=True)
+    panel_size: float | None = eqx.field(static=True)
+    panel_counts: tuple[int, ...] = eqx.field(static=True)
 
-    def __init__(self, centre, size, rounding=0.0, contact: Contact | None = None):
+    def __init__(self, centre, size, rounding=0.0, contact: Contact | None = None,
+                 deflect: bool = False, panel_size: float | None = None):
         self.centre = _position("BoxObstacle.centre", centre)
         self.size = as_float_array("BoxObstacle.size", size, (3,))
         self.rounding = as_float_array("BoxObstacle.rounding", rounding, ())
@@ -309,6 +422,23 @@ class BoxObstacle(AbstractObstacle):
                              f"({0.5 * float(jnp.min(self.size)):.4g} m), got "
                              f"{float(self.rounding):.4g}")
         self.contact = _contact("BoxObstacle", contact)
+        self.deflect = _deflect("BoxObstacle", deflect)
+        self.panel_size = _panel_size("BoxObstacle", panel_size, deflect)
+        self.panel_counts = ()
+        if deflect:
+            divisions = 4
+            if self.panel_size is not None:
+                _concrete("BoxObstacle", self.size)
+                divisions = _pieces(np.max(np.asarray(self.size)), self.panel_size)
+            self.panel_counts = (divisions,)
+
+    def surface(self):
+        """Panels on the box's sides: ``divisions`` x ``divisions`` squares a side."""
+        from .flow.panels import box_surface
+
+        unit_vertices, faces = box_surface((2.0, 2.0, 2.0), divisions=self.panel_counts[0]
+                                           if self.panel_counts else 4)
+        return jnp.asarray(unit_vertices, self.size.dtype) * (0.5 * self.size)[None, :], faces
 
     def _distance(self, x):
         q = jnp.abs(x - _fixed(self.centre)) - (0.5 * self.size - self.rounding)
@@ -321,20 +451,49 @@ class BoxObstacle(AbstractObstacle):
 
 class CylinderObstacle(AbstractObstacle):
     """A solid capped cylinder of ``radius`` (m) around the segment from ``centre`` (3,) m
-    to ``centre + axis`` (``axis`` (3,) m gives direction and length), with flat caps."""
+    to ``centre + axis`` (``axis`` (3,) m gives direction and length), with flat caps.
+
+    With ``deflect=True`` the wind goes around it: source panels of about ``panel_size``
+    m (default: 16 round; ``aerodiff.flow.deflection``)."""
 
     centre: Float[Array, "3"] | Track
     axis: Float[Array, "3"]
     radius: Float[Array, ""]
     contact: Contact
+    deflect: bool = eqx.field(static=True)
+    panel_size: float | None = eqx.field(static=True)
+    panel_counts: tuple[int, ...] = eqx.field(static=True)
 
-    def __init__(self, centre, axis, radius, contact: Contact | None = None):
+    def __init__(self, centre, axis, radius, contact: Contact | None = None,
+                 deflect: bool = False, panel_size: float | None = None):
         self.centre = _position("CylinderObstacle.centre", centre)
         self.axis = as_float_array("CylinderObstacle.axis", axis, (3,))
         self.radius = as_float_array("CylinderObstacle.radius", radius, ())
         check_nonzero_vectors("CylinderObstacle.axis", self.axis)
         check_positive("CylinderObstacle.radius", self.radius)
         self.contact = _contact("CylinderObstacle", contact)
+        self.deflect = _deflect("CylinderObstacle", deflect)
+        self.panel_size = _panel_size("CylinderObstacle", panel_size, deflect)
+        self.panel_counts = ()
+        if deflect:
+            _concrete("CylinderObstacle", (self.axis, self.radius))
+            r, length = float(self.radius), float(np.linalg.norm(np.asarray(self.axis)))
+            size = self.panel_size or 2.0 * np.pi * r / 16
+            self.panel_counts = (_pieces(2.0 * np.pi * r, size, 8), _pieces(r, size),
+                                 _pieces(length, size))
+
+    def surface(self):
+        """Panels on the caps and the side, ``panel_counts`` = (round, across a cap, along)."""
+        from .flow.panels import lathe_surface, round_ring
+
+        ring, cap, side = self.panel_counts
+        length = safe_norm(self.axis)
+        zero = jnp.zeros_like(length)
+        v, faces = lathe_surface([(zero, zero), (self.radius, zero), (self.radius, length),
+                                  (zero, length)], (cap, side, cap), round_ring(ring))
+        a = self.axis / length
+        e1, e2 = perpendicular_frame(a)
+        return v[:, :1] * e1[None] + v[:, 1:2] * e2[None] + v[:, 2:] * a[None], faces
 
     def _distance(self, x):
         length = safe_norm(self.axis)
@@ -365,6 +524,10 @@ class Bin(AbstractObstacle):
         floor: thickness of the floor, m; default ``thickness``.
         shape: ``"round"`` (default) or ``"square"``.
         contact: the :class:`Contact`; default ``Contact()``.
+        deflect: the wind goes around the bin and in only at its mouth, not through its
+            wall: source panels on its whole surface, inside and out
+            (``aerodiff.flow.deflection``).
+        panel_size: the panels' size, m; default a 16th of the way round the outside.
 
     The mouth is open: a point above the floor and inside ``radius`` is outside the solid.
     """
@@ -376,9 +539,13 @@ class Bin(AbstractObstacle):
     floor: Float[Array, ""]
     contact: Contact
     shape: str = eqx.field(static=True)
+    deflect: bool = eqx.field(static=True)
+    panel_size: float | None = eqx.field(static=True)
+    panel_counts: tuple[int, ...] = eqx.field(static=True)
 
     def __init__(self, centre, radius, height, thickness=0.04, floor=None,
-                 shape: str = "round", contact: Contact | None = None):
+                 shape: str = "round", contact: Contact | None = None,
+                 deflect: bool = False, panel_size: float | None = None):
         if shape not in ("round", "square"):
             raise ValueError(f"Bin.shape must be 'round' or 'square', got {shape!r}")
         self.shape = shape
@@ -393,6 +560,50 @@ class Bin(AbstractObstacle):
             raise ValueError(f"Bin.floor ({float(self.floor):.4g} m) must be less than "
                              f"Bin.height ({float(self.height):.4g} m)")
         self.contact = _contact("Bin", contact)
+        self.deflect = _deflect("Bin", deflect)
+        self.panel_size = _panel_size("Bin", panel_size, deflect)
+        self.panel_counts = ()
+        if deflect:
+            _concrete("Bin", (self.radius, self.height, self.thickness, self.floor))
+            outer = float(self.radius + self.thickness)
+            round_ = self.shape == "round"
+            size = self.panel_size or (2.0 * np.pi if round_ else 8.0) * outer / 16
+            around = _pieces(2.0 * np.pi * outer, size, 8) if round_ else \
+                _pieces(2.0 * outer, size, 1)  # per side
+            wall = float(self.height)
+            self.panel_counts = (around, _pieces(outer, size), _pieces(wall, size),
+                                 _pieces(float(self.thickness), size),
+                                 _pieces(wall - float(self.floor), size),
+                                 _pieces(float(self.radius), size))
+
+    def surface(self):
+        """Panels on the bin's whole surface: under the floor, up the outside, over the
+        rim, down the inside and across the floor (a square bin's plan is a square)."""
+        from .flow.panels import lathe_surface, round_ring, square_ring
+
+        around, *pieces = self.panel_counts
+        outer = self.radius + self.thickness
+        zero = jnp.zeros_like(self.radius)
+        profile = [(zero, zero), (outer, zero), (outer, self.height),
+                   (self.radius, self.height), (self.radius, self.floor), (zero, self.floor)]
+        ring = round_ring(around) if self.shape == "round" else square_ring(around)
+        return lathe_surface(profile, tuple(pieces), ring)
+
+    def panel_surface(self):
+        """A doublet sheet on the wall's and the floor's mid-surfaces, open at the mouth:
+        source panels on both faces of a wall thinner than the panels would leak (their
+        strengths grow like a doublet layer's and cancel only at the centroids)."""
+        from .flow.deflection import PanelSurface
+        from .flow.panels import lathe_surface, round_ring, square_ring
+
+        around, bottom, _, _, wall, floor = self.panel_counts
+        middle = self.radius + 0.5 * self.thickness
+        zero = jnp.zeros_like(self.radius)
+        profile = [(zero, 0.5 * self.floor), (middle, 0.5 * self.floor), (middle, self.height)]
+        ring = round_ring(around) if self.shape == "round" else square_ring(around)
+        vertices, faces = lathe_surface(profile, (max(bottom, floor), wall), ring,
+                                        closed=False)
+        return PanelSurface("sheet", vertices, faces, core=0.5 * self.thickness)
 
     def _distance(self, x):
         d = x - _fixed(self.centre)
@@ -629,6 +840,9 @@ class MeshObstacle(AbstractObstacle):
         closed: whether the faces bound a volume (every edge shared by two faces): then
             the distance is negative inside, by the winding number.
         contact: the :class:`Contact`; default ``Contact()``.
+        deflect: the wind goes around the solid: a closed mesh (wound counter-clockwise
+            seen from outside) with a source panel on each face, an open one (a sheet) with
+            a doublet panel on each face (``aerodiff.flow.deflection``).
 
     An open mesh of at least ``GRID_MIN_FACES`` triangles with concrete vertices gets a
     :class:`CellGrid` (``grid``, static), through which its contact measures each point
@@ -642,9 +856,10 @@ class MeshObstacle(AbstractObstacle):
     contact: Contact
     closed: bool = eqx.field(static=True)
     grid: CellGrid | None = eqx.field(static=True)
+    deflect: bool = eqx.field(static=True)
 
     def __init__(self, vertices, faces, thickness=None, closed: bool = False,
-                 contact: Contact | None = None):
+                 contact: Contact | None = None, deflect: bool = False):
         self.vertices = as_float_array("MeshObstacle.vertices", vertices, ("V", 3))
         n_vertices = self.vertices.shape[0]
         f = check_faces("MeshObstacle", faces, n_vertices)
@@ -678,6 +893,13 @@ class MeshObstacle(AbstractObstacle):
                                  f"({len(bad)} such edges); pass closed=False for an open "
                                  "sheet")
         self.contact = _contact("MeshObstacle", contact)
+        self.deflect = _deflect("MeshObstacle", deflect)
+        if deflect and closed:
+            from .flow.panels import _check_geometry, check_mesh
+
+            check_mesh(f, n_vertices, "MeshObstacle")
+            if is_concrete(self.vertices):
+                _check_geometry("MeshObstacle", np.asarray(self.vertices), f)
         self.grid = None
         if not closed and len(self.faces) >= GRID_MIN_FACES and \
                 is_concrete((self.vertices, self.thickness, self.contact.softness)):
@@ -686,6 +908,23 @@ class MeshObstacle(AbstractObstacle):
 
     def _pose_field(self):
         return None  # its vertices place it; they are not keyframed
+
+    def surface(self):
+        """A panel on each face of the (closed) mesh, its vertices as they are."""
+        if not self.closed:
+            raise ValueError("an open MeshObstacle has no closed surface (its panels are a "
+                             "sheet: panel_surface)")
+        return self.vertices, np.asarray(self.faces, np.int64)
+
+    def panel_surface(self):
+        """Source panels on a closed mesh's faces; an open mesh's faces as a doublet sheet
+        of core half its thickness."""
+        from .flow.deflection import PanelSurface
+
+        faces = np.asarray(self.faces, np.int64)
+        if self.closed:
+            return PanelSurface("source", self.vertices, faces)
+        return PanelSurface("sheet", self.vertices, faces, core=0.5 * self.thickness)
 
     def _distances(self, x):
         """Signed distances (...,) of points x (..., 3), m."""
@@ -854,6 +1093,22 @@ class CarriedObstacle(AbstractObstacle):
     def moves(self) -> bool:
         """Whether the rig moves or turns it, or its own position is a Track."""
         return self.obstacle.moves or self.rig.keyframe_times().size > 1
+
+    @property
+    def deflects(self) -> bool:
+        return self.obstacle.deflects
+
+    def surface(self):
+        """The carried obstacle's panel surface, in its own frame."""
+        return self.obstacle.surface()
+
+    def panel_surface(self):
+        """The carried obstacle's panels, in its own frame."""
+        return self.obstacle.panel_surface()
+
+    def surface_to_world(self, vertices, t):
+        """Points of :meth:`surface` where the obstacle and its rig put them at ``t`` s."""
+        return self.rig.to_world(self.obstacle.surface_to_world(vertices, t), t)
 
     def _local(self, x, t):
         x = jnp.asarray(x)

@@ -12,11 +12,11 @@ from jaxtyping import Array, ArrayLike, Float
 from ._checks import as_float_array, brief, is_concrete
 from .body.base import AbstractBody
 from .body.contact import Ground
+from .flow.deflection import deflected_wind
 from .flow.field import Flow
-from .flow.images import Deflected, SphereDeflected
-from .flow.rigged import RiggedFlow
+from .flow.primitives import AbstractField
 from .obstacles import AbstractObstacle, place
-from .rigs import Rig, carried_by
+from .rigs import Rig
 
 
 class Scene(eqx.Module):
@@ -92,15 +92,18 @@ class Scene(eqx.Module):
         self.obstacles = dict(obstacles)
         self.rigs = _checked_rigs(rigs, self.flow, self.obstacles)
         self.births = _checked_births(births, self.bodies)
-        # a flow no plane can mirror: named now
-        wind_of(self.flow, self.ground, self.obstacles, self.rigs)
+        # a flow no plane can mirror, an obstacle that cannot deflect: named now
+        deflected_wind(self.flow, self.ground, self.obstacles, self.rigs, build=False)
 
     @property
-    def wind(self) -> Flow | Deflected | SphereDeflected | RiggedFlow:
-        """The wind the bodies feel (what the simulator evaluates): :attr:`flow` itself;
-        with rigs, the flow whose carried groups they move
+    def wind(self) -> AbstractField:
+        """The wind the bodies feel (what the simulator, plots and previews evaluate):
+        :attr:`flow` itself; with rigs, the flow whose carried groups they move
         (:class:`~aerodiff.flow.rigged.RiggedFlow`); with a deflecting ground or plane, the
-        flow with its images (v . n = 0 on it)."""
+        flow with its images (v . n = 0 on it); with other deflecting obstacles, around
+        them too (a sphere's images, or source panels:
+        :class:`~aerodiff.flow.deflection.ObstacleDeflected`). Each access builds it (a
+        panel system is assembled and factorised then): keep it in a variable."""
         return wind_of(self.flow, self.ground, self.obstacles, self.rigs)
 
     @property
@@ -170,32 +173,9 @@ def _checked_rigs(rigs, flow: Flow, obstacles: dict[str, AbstractObstacle]) -> d
 
 
 def wind_of(flow: Flow, ground: Ground | None, obstacles: dict[str, AbstractObstacle],
-            rigs: dict[str, Rig] | None = None
-            ) -> Flow | Deflected | SphereDeflected | RiggedFlow:
-    """The flow as ``rigs`` move its carried groups and a deflecting ``ground``, plane or
-    sphere turns it (``flow`` itself when neither applies); one deflecting obstacle at
-    most, and none with carried groups (their images are not built)."""
-    carried = carried_by(rigs or {}, "flow")
-    if carried:
-        deflecting = [f"obstacles.{n}" for n, o in obstacles.items()
-                      if getattr(o, "deflect", False)]
-        if ground is not None and ground.deflect:
-            deflecting.insert(0, "the ground")
-        if deflecting:
-            group, rig = next(iter(carried.items()))
-            raise ValueError(f"Scene: {deflecting[0]} deflects the wind and rigs.{rig} "
-                             f"carries flow.{group}: the images of carried groups are not "
-                             "built; make the deflection deflect=False or the group fixed")
-        return RiggedFlow(flow, rigs or {})
-    if ground is None or not ground.deflect:
-        return flow.deflected(obstacles)
-    others = [name for name, o in obstacles.items() if getattr(o, "deflect", False)]
-    if others:
-        raise ValueError(f"Scene: the ground and obstacles.{others[0]} both deflect the wind; "
-                         "one deflecting plane or sphere is supported (images of images are "
-                         "not built)")
-    h = jnp.asarray(ground.height)
-    zero = jnp.zeros_like(h)
-    # the ground's normal is +z at trace time: vertical lines skip their (null) images
-    return Deflected(flow, jnp.stack([zero, zero, h]), jnp.array([0.0, 0.0, 1.0], h.dtype),
-                     vertical=True)
+            rigs: dict[str, Rig] | None = None, prebuilt=None) -> AbstractField:
+    """The flow as ``rigs`` move its carried groups and deflecting obstacles turn it
+    (``flow`` itself when neither applies): see
+    :func:`~aerodiff.flow.deflection.deflected_wind` (``prebuilt``: its panel system,
+    built once)."""
+    return deflected_wind(flow, ground, obstacles, rigs, prebuilt)

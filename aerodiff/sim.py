@@ -26,6 +26,7 @@ from jaxtyping import Array, Bool, Float
 from ._checks import is_concrete, positive_number
 from ._tracing import traced
 from .body.base import StabilityRates
+from .flow.deflection import ObstacleDeflected
 from .obstacles import place
 from .scene import Scene, wind_of
 
@@ -182,17 +183,22 @@ def _run(scene: Scene, h: float, steps_per_frame: int, n_frames: int, checkpoint
     births = scene.births
     flat_params, rebuild = _as_one_vector(
         (scene.flow, scene.ground, scene.gravity, scene.obstacles, scene.rigs))
+    # deflecting obstacles' panels: assembled and factorised once, outside the time loop
+    prebuilt = scene.wind
+    prebuilt = prebuilt if isinstance(prebuilt, ObstacleDeflected) else None
 
     def step(carry):
         flow, ground, gravity, obstacles, rigs = rebuild(flat_params)
-        # the flow itself unless rigs carry groups or a plane deflects it
-        wind = wind_of(flow, ground, obstacles, rigs)
+        # the flow itself unless rigs carry groups or obstacles deflect it
+        wind = wind_of(flow, ground, obstacles, rigs, prebuilt)
         obstacles = place(obstacles, rigs)
         # The carry holds each coordinate as its own array: stacked (3, *S) carries make
         # XLA:CPU emit one concatenate loop that recomputes the shared flow terms for every
         # component (measured 7x slower); the bodies' stacks below are sliced away again.
         i, state = carry
         t = i * h
+        if isinstance(wind, ObstacleDeflected):
+            wind = wind.at(t)  # one solve per step for every body group
         new = {}
         for name, body in scene.bodies.items():
             xs, vs = state[name]

@@ -34,10 +34,14 @@ SIGNATURES = {
     ),
     'aerodiff.Bin': (
         "(centre, radius, height, thickness=0.04, floor=None, shape: 'str' = "
-        "'round', contact: 'Contact | None' = None)"
+        "'round', contact: 'Contact | None' = None, deflect: 'bool' = False, panel_size: "
+        "'float | None' = None)"
     ),
     'aerodiff.Box': '(lo, hi)',
-    'aerodiff.BoxObstacle': "(centre, size, rounding=0.0, contact: 'Contact | None' = None)",
+    'aerodiff.BoxObstacle': (
+        "(centre, size, rounding=0.0, contact: 'Contact | None' = None, deflect: 'bool' = "
+        "False, panel_size: 'float | None' = None)"
+    ),
     'aerodiff.Capture': (
         "(bodies: 'str', region: 'AbstractRegion', by: 'float', *, indices: "
         "'Sequence[int] | None' = None, weight: 'float' = 1.0, softness: "
@@ -49,7 +53,10 @@ SIGNATURES = {
         'slip_speed=0.02)'
     ),
     'aerodiff.Cylinder': '(centre, axis, radius)',
-    'aerodiff.CylinderObstacle': "(centre, axis, radius, contact: 'Contact | None' = None)",
+    'aerodiff.CylinderObstacle': (
+        "(centre, axis, radius, contact: 'Contact | None' = None, deflect: 'bool' = False, "
+        "panel_size: 'float | None' = None)"
+    ),
     'aerodiff.Deflected': (
         "(flow: 'Flow', point, normal=(0.0, 0.0, 1.0), *, vertical: 'bool' = False)"
     ),
@@ -124,7 +131,7 @@ SIGNATURES = {
     ),
     'aerodiff.MeshObstacle': (
         "(vertices, faces, thickness=None, closed: 'bool' = False, contact: "
-        "'Contact | None' = None)"
+        "'Contact | None' = None, deflect: 'bool' = False)"
     ),
     'aerodiff.PlaneObstacle': (
         "(point, normal=(0.0, 0.0, 1.0), contact: 'Contact | None' = None, deflect: "
@@ -143,7 +150,8 @@ SIGNATURES = {
     'aerodiff.Sphere': '(centre, radius)',
     'aerodiff.SphereDeflected': "(flow: 'Flow', centre, radius)",
     'aerodiff.SphereObstacle': (
-        "(centre, radius, contact: 'Contact | None' = None, deflect: 'bool' = False)"
+        "(centre, radius, contact: 'Contact | None' = None, deflect: 'bool' = False, "
+        "panel_size: 'float | None' = None)"
     ),
     'aerodiff.SpiralVortex': (
         "(centre: 'Parameter', strength: 'Parameter', source_strength: "

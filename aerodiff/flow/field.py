@@ -3,15 +3,11 @@
 from __future__ import annotations
 
 import keyword
-from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from .primitives import AbstractField, AbstractLinePrimitive, AbstractPrimitive, Components, Uniform
-
-if TYPE_CHECKING:
-    from .images import Deflected, SphereDeflected
 
 
 class Flow(AbstractField):
@@ -103,37 +99,26 @@ class Flow(AbstractField):
                 total = total + group.stream_function(x, t)
         return total
 
-    def deflected(self, obstacles) -> Flow | Deflected | SphereDeflected:
-        """The flow as a deflecting obstacle turns it: this flow plus its images across a
-        plane made with ``deflect=True`` (:class:`~aerodiff.flow.images.Deflected`) or in
-        such a sphere (:class:`~aerodiff.flow.images.SphereDeflected`), v . n = 0 on its
-        surface; this flow itself when none deflects.
+    def deflected(self, obstacles, ground=None, rigs=None) -> AbstractField:
+        """The flow as deflecting obstacles turn it (``deflect=True``): plus its images
+        across a plane (:class:`~aerodiff.flow.images.Deflected`) or in a sphere
+        (:class:`~aerodiff.flow.images.SphereDeflected`, where Weiss's theorem covers the
+        flow), and a joint system of source panels on every other deflecting obstacle
+        (:class:`~aerodiff.flow.deflection.ObstacleDeflected`); this flow itself when none
+        deflects. ``Scene.wind`` is this for a scene's obstacles, ground and rigs.
 
         Arguments:
             obstacles: an obstacle, or a dict or sequence of them (a scene's ``obstacles``).
+            ground: a :class:`~aerodiff.Ground` (deflecting with ``deflect=True``), or None.
+            rigs: named rigs carrying groups or obstacles.
 
         Raises:
-            ValueError: for more than one deflecting obstacle (images of images are not
-                built), or a flow the obstacle cannot image (see those classes).
+            ValueError: two deflecting planes (images of images are not built), or what
+                :func:`~aerodiff.flow.deflection.deflected_wind` refuses.
         """
-        from ..obstacles import AbstractObstacle, PlaneObstacle, SphereObstacle
-        from .images import Deflected, SphereDeflected
+        from .deflection import deflected_wind
 
-        if isinstance(obstacles, AbstractObstacle):
-            obstacles = [obstacles]
-        items = obstacles.items() if isinstance(obstacles, dict) else enumerate(obstacles)
-        deflecting = [(name, o) for name, o in items if getattr(o, "deflect", False)]
-        if not deflecting:
-            return self
-        if len(deflecting) > 1:
-            raise ValueError(f"Flow.deflected: {len(deflecting)} deflecting obstacles "
-                             f"({', '.join(str(name) for name, _ in deflecting)}); one is "
-                             "supported (the images of images are not built)")
-        obstacle = deflecting[0][1]
-        if isinstance(obstacle, SphereObstacle):
-            return SphereDeflected(self, obstacle.centre, obstacle.radius)
-        assert isinstance(obstacle, PlaneObstacle)
-        return Deflected(self, obstacle.point, obstacle.normal)
+        return deflected_wind(self, ground, obstacles, rigs)
 
     def speed_bound(self) -> float:
         """An upper bound of |v| over all space and keyframes, m/s (concrete values only)."""

@@ -39,6 +39,7 @@ its own curvature): 0.4% of U at twice the radius of a 320-face sphere.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import equinox as eqx
@@ -481,3 +482,141 @@ def box_surface(size=(1.0, 1.0, 1.0), centre=(0.0, 0.0, 0.0), divisions: int = 2
 
 
 __all__ = ["PanelDeflected", "box_surface", "check_mesh", "icosphere", "influence_matrix"]
+
+
+def lathe_surface(profile, pieces, ring, closed: bool = True) -> tuple[Array, np.ndarray]:
+    """A closed surface of revolution (or of a prism's plan): a profile in the (rho, z)
+    half-plane from a point on the axis out and round to another point on the axis, swept
+    round a plan ring.
+
+    Arguments:
+        profile: (rho, z) pairs (numbers or scalar arrays, differentiable), m: the first
+            and last with rho = 0 (on the axis), the others with rho > 0, in the order
+            that runs out along the bottom, up the outside and back in along the top.
+        pieces: how many panels each of the profile's segments is cut into (ints).
+        ring: (N, 2) the plan's ring at rho = 1 (a unit circle's points for a round body,
+            a unit square's for a square one), counter-clockwise seen from above.
+        closed: False for an open sheet (a cup), whose profile ends off the axis.
+
+    Returns vertices (V, 3) m and faces (F, 3) int, wound counter-clockwise seen from
+    outside: each profile point but the two on the axis gives N vertices, the axis points
+    one each.
+    """
+    ring = np.asarray(ring, np.float64)
+    count = ring.shape[0]
+    if len(pieces) != len(profile) - 1 or any(int(p) < 1 for p in pieces):
+        raise ValueError(f"lathe_surface: pieces must give an int >= 1 per profile segment "
+                         f"({len(profile) - 1}), got {pieces!r}")
+    points = []  # (rho, z) along the profile, subdivided
+    for (r0, z0), (r1, z1), n in zip(profile[:-1], profile[1:], pieces, strict=True):
+        for k in range(int(n)):
+            s = k / int(n)
+            points.append(((1 - s) * jnp.asarray(r0) + s * jnp.asarray(r1),
+                           (1 - s) * jnp.asarray(z0) + s * jnp.asarray(z1)))
+    points.append(tuple(jnp.asarray(c) for c in profile[-1]))
+    rx, ry = jnp.asarray(ring[:, 0]), jnp.asarray(ring[:, 1])
+    rows, index, vertices = [], 0, []
+    for k, (rho, z) in enumerate(points):
+        if k == 0 or (closed and k == len(points) - 1):  # on the axis: one vertex
+            vertices.append(jnp.stack([0.0 * rho, 0.0 * rho, z])[None])
+            rows.append([index] * count)
+            index += 1
+        else:
+            vertices.append(jnp.stack([rx * rho, ry * rho, jnp.broadcast_to(z, (count,))], -1))
+            rows.append(list(range(index, index + count)))
+            index += count
+    faces = []
+    for a, b in itertools.pairwise(rows):
+        for i in range(count):
+            j = (i + 1) % count
+            # out along the bottom (z low) the outward side is -z: (a_i, b_i, b_j) turns
+            # counter-clockwise seen from below
+            if a[i] == a[j]:
+                faces.append([a[i], b[j], b[i]])
+            elif b[i] == b[j]:
+                faces.append([a[i], a[j], b[i]])
+            else:
+                faces += [[a[i], a[j], b[j]], [a[i], b[j], b[i]]]
+    dtype = jnp.result_type(*[v.dtype for v in vertices])
+    return jnp.concatenate([v.astype(dtype) for v in vertices]), np.asarray(faces, np.int64)
+
+
+def round_ring(count: int) -> np.ndarray:
+    """(count, 2) points of the unit circle, counter-clockwise from +x."""
+    theta = 2.0 * np.pi * np.arange(count) / count
+    return np.stack([np.cos(theta), np.sin(theta)], -1)
+
+
+def square_ring(per_side: int) -> np.ndarray:
+    """(4 per_side, 2) points round the square of half width 1, counter-clockwise from
+    (1, -1)."""
+    s = np.linspace(-1.0, 1.0, per_side + 1)[:-1]
+    one = np.ones_like(s)
+    return np.concatenate([np.stack([one, s], -1), np.stack([-s, one], -1),
+                           np.stack([-one, -s], -1), np.stack([s, -one], -1)])
+
+
+# A vortex filament's core, in panel sizes, for sheets whose thickness is not given
+SHEET_CORE = 0.1
+
+
+def _segment_kernels(a: Array, b: Array, x: Array, core: Array) -> tuple[Array, Array, Array]:
+    """Velocity components (P, E) at points x (P, 3) of straight vortex segments a -> b
+    (E, 3 each) of unit circulation (Biot-Savart), with a core of radius ``core`` (E,) m
+    (Rankine-like: finite on the filament, exact beyond a few cores)."""
+    d = [x[:, i:i + 1] - a[None, :, i] for i in range(3)]  # r1 = x - a
+    e = [x[:, i:i + 1] - b[None, :, i] for i in range(3)]  # r2 = x - b
+    r0 = [b[None, :, i] - a[None, :, i] for i in range(3)]
+    cx = d[1] * e[2] - d[2] * e[1]
+    cy = d[2] * e[0] - d[0] * e[2]
+    cz = d[0] * e[1] - d[1] * e[0]
+    l2 = r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]
+    c2 = cx * cx + cy * cy + cz * cz + (core * core)[None, :] * l2
+    r1 = jnp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + 1e-30)
+    r2 = jnp.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + 1e-30)
+    dot = (r0[0] * (d[0] / r1 - e[0] / r2) + r0[1] * (d[1] / r1 - e[1] / r2)
+           + r0[2] * (d[2] / r1 - e[2] / r2))
+    f = INV_4PI * dot / c2
+    return f * cx, f * cy, f * cz
+
+
+def sheet_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The unique edges (E, 2) of a triangle mesh and the incidence (E, F) of its faces'
+    vortex rings: +1 where a face runs along the edge as stored, -1 against it. A ring of
+    doublet strength mu round each face puts circulation D mu on the edges."""
+    index: dict[tuple[int, int], int] = {}
+    edges, rows, cols, signs = [], [], [], []
+    for j, tri in enumerate(np.asarray(faces)):
+        for k in range(3):
+            a, b = int(tri[k]), int(tri[(k + 1) % 3])
+            key = (min(a, b), max(a, b))
+            if key not in index:
+                index[key] = len(edges)
+                edges.append((a, b))
+            e = index[key]
+            rows.append(e)
+            cols.append(j)
+            signs.append(1.0 if edges[e] == (a, b) else -1.0)
+    incidence = np.zeros((len(edges), len(faces)))
+    np.add.at(incidence, (rows, cols), signs)
+    return np.asarray(edges, np.int64), incidence
+
+
+def sheet_velocity(vertices: Array, edges: np.ndarray, circulation: Array, core: Array,
+                   x: Array) -> Array:
+    """The velocity (P, 3) at points x (P, 3) of a doublet sheet: vortex segments along
+    ``edges`` (E, 2) of ``vertices`` (V, 3) with ``circulation`` (E,) m^2/s, in blocks of
+    POINT_BLOCK points."""
+    a, b = vertices[edges[:, 0]], vertices[edges[:, 1]]
+
+    def block(xb):
+        u, v, w = _segment_kernels(a, b, xb, core)
+        return jnp.stack([u @ circulation, v @ circulation, w @ circulation], -1)
+
+    count = x.shape[0]
+    if count <= POINT_BLOCK:
+        return block(x)
+    n_blocks = -(-count // POINT_BLOCK)
+    pad = n_blocks * POINT_BLOCK - count
+    xp = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad, 3))]) if pad else x
+    return jax.lax.map(block, xp.reshape(n_blocks, POINT_BLOCK, 3)).reshape(-1, 3)[:count]

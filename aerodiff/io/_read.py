@@ -332,6 +332,8 @@ def _obstacle(source: str, name: str, table) -> AbstractObstacle:
                 raise wrapped_error(at, e, "Contact", contact_params, key) from None
         elif key in ("closed", "deflect"):
             kwargs[key] = read_boolean(at, key, value)
+        elif key == "panel_size":
+            kwargs[key] = read_number(at, key, value)
         elif key == "shape":
             kwargs[key] = read_string(at, key, value, ("round", "square"))
         elif key == "faces":

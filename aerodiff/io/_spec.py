@@ -246,6 +246,9 @@ def _obstacle_table(where: str, obstacle) -> dict[str, Any]:
         elif key in ("closed", "deflect"):
             if value:
                 table[key] = True
+        elif key == "panel_size":
+            if value is not None:
+                table[key] = float(value)
         elif key == "shape":
             if value != "round":
                 table[key] = value

@@ -244,7 +244,7 @@ def test_what_cannot_be_mirrored_is_named():
     with pytest.raises(ValueError, match=r"flow.s.centre\[0\] is 0.2 m below"):
         below.deflected(plane)
     two = {**plane, "wall": ad.PlaneObstacle([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], deflect=True)}
-    with pytest.raises(ValueError, match="one is supported"):
+    with pytest.raises(ValueError, match="one deflecting plane is supported"):
         ad.Flow(w=ad.Uniform(T1)).deflected(two)
     with pytest.raises(ValueError, match="one deflecting plane"):
         ad.Scene(ad.Flow(w=ad.Uniform([1.0, 0, 0])), {"p": ad.Particles([[0.0, 0, 1]])},
@@ -347,18 +347,24 @@ def test_a_sphere_keeps_the_wind_potential_outside_it(x64):
     assert np.max(np.abs(jac - jac.transpose(0, 2, 1))) < 1e-7 * scale
 
 
-def test_what_a_sphere_cannot_image_is_named():
-    ball = {"ball": ad.SphereObstacle(SPHERE_CENTRE, SPHERE_RADIUS, deflect=True)}
+def test_what_the_sphere_theorem_cannot_take_goes_to_point_sources_and_is_named():
+    """SphereDeflected refuses by name; a deflecting sphere then takes the desingularised
+    sources of aerodiff.flow.deflection (a primitive inside the sphere is refused)."""
+    from aerodiff.flow.deflection import ObstacleDeflected
+
+    centre, radius = SPHERE_CENTRE, SPHERE_RADIUS
     with pytest.raises(ValueError, match="no image in a sphere for a LineVortex"):
-        ad.Flow(v=ad.LineVortex([[3.0, 0, 0]], 1.0)).deflected(ball)
+        SphereDeflected(ad.Flow(v=ad.LineVortex([[3.0, 0, 0]], 1.0)), centre, radius)
     with pytest.raises(ValueError, match="windowed"):
-        ad.Flow(w=ad.Uniform([1.0, 0, 0], window=ad.Window(ad.Sphere([0.0, 0, 0], 1.0)))
-                ).deflected(ball)
+        SphereDeflected(ad.Flow(w=ad.Uniform([1.0, 0, 0], window=ad.Window(
+            ad.Sphere([0.0, 0, 0], 1.0)))), centre, radius)
     with pytest.raises(ValueError, match="within its core radius of the deflecting sphere"):
-        ad.Flow(s=ad.PointSource([SPHERE_CENTRE + [0.62, 0, 0]], 1.0)).deflected(ball)
-    with pytest.raises(ValueError, match="one deflecting plane or sphere"):
-        ad.Scene(ad.Flow(w=ad.Uniform([1.0, 0, 0])), {"p": ad.Particles([[0.0, 0, 3.0]])},
-                 ground=ad.Ground(deflect=True), obstacles=ball)
+        SphereDeflected(ad.Flow(s=ad.PointSource([centre + [0.62, 0, 0]], 1.0)), centre, radius)
+    ball = {"ball": ad.SphereObstacle(centre, radius, deflect=True)}
+    vortex = ad.Flow(v=ad.LineVortex([[3.0, 0, 0]], 1.0))
+    assert isinstance(vortex.deflected(ball), ObstacleDeflected)
+    with pytest.raises(ValueError, match=r"flow.s.centre\[0\] .* inside obstacles.ball"):
+        ad.Flow(s=ad.PointSource([centre + [0.1, 0, 0]], 1.0)).deflected(ball)
 
 
 def test_a_windowed_updraft_is_mirrored_with_its_window():

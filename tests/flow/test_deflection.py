@@ -1,0 +1,156 @@
+"""Wind around deflecting obstacles: the joint panel system (aerodiff.flow.deflection).
+
+Closed forms: no flow through the surfaces (at the collocation points, to the solve's
+rounding), none through a deflecting ground (exactly, by symmetry), a moving surface's
+normal velocity its own, a sink inside a bin fed through the mouth (its whole flux).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import aerodiff as ad
+from aerodiff.flow.deflection import ObstacleDeflected
+
+SINK = -1.0
+
+
+def _flow(**extra):
+    return ad.Flow(wind=ad.Uniform([2.0, 0.0, 0.0]), **extra)
+
+
+def _normal_speed(field, t=0.0):
+    c, n = field.collocation(t)
+    return jnp.sum(field(c, t) * n, -1), c, n
+
+
+@pytest.fixture(scope="module")
+def bin_on_ground():
+    flow = _flow(sink=ad.PointSource(centre=[[0.0, 0.0, 0.5]], strength=[SINK],
+                                     core_radius=0.05))
+    bin_ = ad.Bin(centre=[0.0, 0.0, 0.0], radius=0.35, height=0.8, deflect=True)
+    return flow.deflected({"bin": bin_}, ground=ad.Ground(deflect=True))
+
+
+def test_a_bin_on_the_ground_lets_no_air_through_its_wall_or_the_ground(bin_on_ground):
+    field = bin_on_ground
+    assert isinstance(field, ObstacleDeflected) and field.mirror is not None
+    vn, _, _ = _normal_speed(field)
+    assert float(jnp.max(jnp.abs(vn))) < 1e-4 * 2.0
+    rng = np.random.default_rng(0)
+    ground = jnp.asarray(rng.uniform([-2, -2, 0], [2, 2, 0], (400, 3)), jnp.float32)
+    assert float(jnp.max(jnp.abs(field(ground)[:, 2]))) == 0.0
+    # the sink's whole flux comes in through the mouth: across the cavity above the sink
+    # (a grid over the disk 10 cm below the rim, out to the wall's mid-surface, where the
+    # doublet sheet stands)
+    middle = 0.35 + 0.02
+    xs = np.linspace(-middle, middle, 90)
+    gx, gy = np.meshgrid(xs, xs)
+    inside = gx**2 + gy**2 < middle**2
+    disk = np.stack([gx[inside], gy[inside], np.full(inside.sum(), 0.7)], -1)
+    flux = -float(jnp.sum(field(jnp.asarray(disk, jnp.float32))[:, 2])) * (xs[1] - xs[0])**2
+    assert flux == pytest.approx(-SINK, rel=0.1)
+    # without the deflecting bin, most of it would come from the sides and below
+    free = -float(jnp.sum(_flow(sink=ad.PointSource(centre=[[0.0, 0.0, 0.5]], strength=[SINK],
+                                                     core_radius=0.05))(
+        jnp.asarray(disk, jnp.float32))[:, 2])) * (xs[1] - xs[0])**2
+    assert free < 0.5 * -SINK
+
+
+def test_two_obstacles_deflect_each_other_and_far_away_the_wind_is_unchanged():
+    box = ad.BoxObstacle(centre=[0.0, 0.0, 0.0], size=[0.6, 0.6, 0.6], deflect=True,
+                         panel_size=0.3)
+    ball = ad.SphereObstacle(centre=[1.0, 0.0, 0.0], radius=0.3, deflect=True, panel_size=0.3)
+    flow = _flow(swirl=ad.LineVortex(centre=[[0.5, 1.0, 0.0]], strength=[1.0]))
+    field = flow.deflected({"box": box, "ball": ball})
+    assert isinstance(field, ObstacleDeflected) and len(field.surfaces) == 2
+    vn, _, _ = _normal_speed(field)
+    assert float(jnp.max(jnp.abs(vn))) < 1e-4 * 2.0
+    far = jnp.array([[40.0, 0.0, 0.0], [0.0, 0.0, 40.0]])
+    assert np.allclose(field(far), flow(far), atol=2e-4)
+
+
+def test_a_sphere_alone_in_a_uniform_wind_keeps_the_sphere_theorem():
+    ball = ad.SphereObstacle(centre=[0.0, 0.0, 0.0], radius=0.5, deflect=True)
+    assert isinstance(_flow().deflected([ball]), ad.SphereDeflected)
+    # a vortex is not covered by the theorem here: the panels take over
+    vortex = _flow(swirl=ad.LineVortex(centre=[[2.0, 0.0, 0.0]], strength=[1.0]))
+    assert isinstance(vortex.deflected([ball]), ObstacleDeflected)
+
+
+def test_a_moving_surface_carries_its_own_normal_velocity():
+    track = ad.Track(times=[0.0, 2.0], values=[[0.0, 0.0, 0.0], [2.0, 1.0, 0.0]],
+                     interpolation="linear")
+    box = ad.BoxObstacle(centre=track, size=[0.5, 0.5, 0.5], deflect=True, panel_size=0.5)
+    field = _flow().deflected([box])
+    assert field.moving and field.fixed_matrix and not field.steady
+    for t in (0.5, 1.5):
+        vn, _, n = _normal_speed(field.at(t), t)
+        assert np.allclose(vn, n @ jnp.array([1.0, 0.5, 0.0]), atol=2e-4)
+    # carried by a turning rig: the surface's velocity is the rig's material velocity
+    rig = ad.Rig(position=[1.0, 0.0, 0.0],
+                 heading=ad.Track(times=[0.0, 1.0], values=[0.0, 1.0], interpolation="linear"),
+                 carries=("obstacles.box",))
+    still = ad.BoxObstacle(centre=[0.5, 0.0, 0.0], size=[0.4, 0.4, 0.4], deflect=True,
+                           panel_size=0.4)
+    field = _flow().deflected({"box": still}, rigs={"cart": rig})
+    c, n = field.collocation(0.5)
+    vn = jnp.sum(field.at(0.5)(c, 0.5) * n, -1)
+    material = jnp.stack(rig.point_velocity((c[:, 0], c[:, 1], c[:, 2]), 0.5), -1)
+    assert np.allclose(vn, jnp.sum(material * n, -1), atol=2e-4)
+
+
+def test_bad_deflections_are_refused_by_name():
+    ground = ad.Ground(deflect=True)
+    sunk = ad.BoxObstacle(centre=[0.0, 0.0, 0.1], size=[0.5, 0.5, 0.5], deflect=True)
+    dust = {"dust": ad.Particles(np.array([[0.0, 0.0, 2.0]]))}
+    with pytest.raises(ValueError, match="obstacles.box reaches .* below the deflecting plane"):
+        ad.Scene(flow=_flow(), bodies=dust, ground=ground, obstacles={"box": sunk})
+    plane = ad.PlaneObstacle(point=[0.0, 0.0, 2.0], normal=[0.0, 0.0, -1.0], deflect=True)
+    with pytest.raises(ValueError, match="the ground and obstacles.roof both deflect"):
+        ad.Scene(flow=_flow(), bodies=dust, ground=ground, obstacles={"roof": plane})
+    with pytest.raises(ValueError, match="BoxObstacle.panel_size .* pass deflect=True"):
+        ad.BoxObstacle(centre=[0.0, 0.0, 1.0], size=[1.0, 1.0, 1.0], panel_size=0.1)
+    with pytest.raises(ValueError, match="Bin.panel_size must be a positive length"):
+        ad.Bin(centre=[0.0, 0.0, 0.0], radius=0.3, height=0.8, deflect=True, panel_size=-1.0)
+
+
+def test_an_open_sheet_deflects_with_doublet_panels():
+    # a 1 m square plate across the wind, two triangles per 0.5 m square
+    s = np.linspace(-0.5, 0.5, 3)
+    gy, gz = np.meshgrid(s, s, indexing="ij")
+    vertices = np.stack([np.zeros(9), gy.ravel(), 1.0 + gz.ravel()], -1)
+    faces = []
+    for i in range(2):
+        for j in range(2):
+            a, b, c, d = 3 * i + j, 3 * (i + 1) + j, 3 * (i + 1) + j + 1, 3 * i + j + 1
+            faces += [[a, b, c], [a, c, d]]
+    plate = ad.MeshObstacle(vertices, faces, deflect=True)
+    field = _flow().deflected([plate])
+    assert field.surfaces[0].kind == "sheet"
+    vn, _, _ = _normal_speed(field)
+    assert float(jnp.max(jnp.abs(vn))) < 1e-4 * 2.0
+    # the plate stalls the wind right behind it
+    assert float(field(jnp.array([[0.05, 0.0, 1.0]]))[0, 0]) < 1.0
+
+
+def test_the_simulator_feels_the_deflected_wind_and_its_gradient_is_finite():
+    box = ad.BoxObstacle(centre=[1.0, 0.0, 0.5], size=[0.4, 0.4, 0.4], deflect=True,
+                         panel_size=0.4)
+    bodies = ad.Particles(np.array([[0.0, 0.0, 0.5], [0.0, 0.6, 0.5]]), drag=5.0)
+    scene = ad.Scene(flow=_flow(), bodies={"dust": bodies}, obstacles={"box": box},
+                     gravity=[0.0, 0.0, 0.0])
+
+    def x_end(speed):
+        s = ad.Scene(flow=ad.Flow(wind=ad.Uniform(jnp.stack([speed, 0.0, 0.0]))),
+                     bodies=scene.bodies, obstacles=scene.obstacles, gravity=scene.gravity)
+        return ad.simulate(s, t1=0.4, dt=0.01, substeps=40).bodies["dust"].positions[-1, 1, 0]
+
+    traj = ad.simulate(scene, t1=0.4, dt=0.01, substeps=40)
+    ahead, beside = np.asarray(traj.bodies["dust"].positions[-1])
+    # the dust on the axis is slowed by the stagnating wind ahead of the box; the other
+    # is not
+    assert ahead[0] < beside[0]
+    grad = jax.grad(x_end)(jnp.asarray(2.0))
+    assert np.isfinite(float(grad)) and float(grad) > 0
