@@ -288,6 +288,21 @@ def _concrete(owner: str, values) -> None:
                          "panels are counted from them (make the obstacle outside jit)")
 
 
+# a doublet sheet's vortex filaments have a core of this many of its median edges (or half
+# the wall's thickness, if more): beside a lattice of thin filaments |v . n| on the sheet
+# between its collocation points was 24% of the free stream (median; p95 126%) on the
+# cyclone bin's wall, 1.0% (6.5%) with this core, the sink's flux through the mouth 0.99
+# and 1.01 (benchmarks/README.md, "Wind around obstacles")
+SHEET_CORE_EDGES = 0.75
+
+
+def _sheet_core(vertices, faces: np.ndarray, thickness) -> Array:
+    """The core radius (m) of a sheet's vortex filaments (see SHEET_CORE_EDGES)."""
+    f = np.asarray(faces)
+    edges = safe_norm(vertices[f[:, 1]] - vertices[f[:, 0]])
+    return jnp.maximum(0.5 * thickness, SHEET_CORE_EDGES * jnp.median(edges))
+
+
 def _box_distance(q, rounding: ArrayLike = 0.0):
     """Signed distance from the offsets q = |x - centre| - half (any length) of a box."""
     return safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, -1), 0.0) - rounding
@@ -603,7 +618,8 @@ class Bin(AbstractObstacle):
         ring = round_ring(around) if self.shape == "round" else square_ring(around)
         vertices, faces = lathe_surface(profile, (max(bottom, floor), wall), ring,
                                         closed=False)
-        return PanelSurface("sheet", vertices, faces, core=0.5 * self.thickness)
+        return PanelSurface("sheet", vertices, faces,
+                            core=_sheet_core(vertices, faces, self.thickness))
 
     def _distance(self, x):
         d = x - _fixed(self.centre)
@@ -924,7 +940,8 @@ class MeshObstacle(AbstractObstacle):
         faces = np.asarray(self.faces, np.int64)
         if self.closed:
             return PanelSurface("source", self.vertices, faces)
-        return PanelSurface("sheet", self.vertices, faces, core=0.5 * self.thickness)
+        return PanelSurface("sheet", self.vertices, faces,
+                            core=_sheet_core(self.vertices, faces, self.thickness))
 
     def _distances(self, x):
         """Signed distances (...,) of points x (..., 3), m."""

@@ -93,8 +93,9 @@ def _flow_lines(scene: Scene, paths, indices, values, base, e1, e2, seeds, exten
     never recompiles). Returns (points (S, 2 steps + 1, 2), NaN outside ``extent``, and the
     speed |v| (m/s) at each point)."""
     traced("preview.streamlines")
-    flow = _set(scene, paths, indices, values).flow
-    return trace_streaks(flow, base, e1, e2, seeds, extent, ds, steps)
+    # the wind the bodies feel: deflected by the obstacles, carried groups where rigs are
+    wind = _set(scene, paths, indices, values).wind
+    return trace_streaks(wind, base, e1, e2, seeds, extent, ds, steps)
 
 
 @eqx.filter_jit

@@ -268,7 +268,7 @@ SIGNATURES = {
         "'float' = 0.2, labels: 'bool' = True, rigs=None)"
     ),
     'aerodiff.plot.streamlines': (
-        "(flow: 'Flow | AbstractPrimitive', plane='xy', extent=None, t: 'float'"
+        "(flow: 'Flow | AbstractPrimitive | AbstractField', plane='xy', extent=None, t: 'float'"
         " = 0.0, ax=None, *, density: 'float' = 1.2, glyphs: 'bool' = True, "
         "stagnation: 'bool' = True, psi_contours: 'bool' = False, n_contours: "
         "'int' = 24, resolution: 'int' = 160, cmap: 'str' = 'viridis', "

@@ -127,7 +127,8 @@ class PanelSurface(eqx.Module):
 
     kind: str = eqx.field(static=True)
     vertices: Array
-    faces: np.ndarray = eqx.field(static=True)
+    faces: tuple[tuple[int, int, int], ...] = eqx.field(static=True, converter=lambda f: tuple(
+        (int(i), int(j), int(k)) for i, j, k in np.asarray(f)))
     core: Array | None = None
     normals: Array | None = None
     depth: Array | None = None
@@ -212,7 +213,7 @@ class ObstacleDeflected(AbstractField):
     strengths: Array | None
     now: _Now | None  # the geometry at the strengths' time
 
-    def __init__(self, base: AbstractField, surfaces, mirror=None):
+    def __init__(self, base: AbstractField, surfaces, mirror=None, *, _state=None):
         if not isinstance(base, AbstractField):
             raise TypeError(f"ObstacleDeflected.base must be a field, got {type(base).__name__}")
         surfaces = tuple(surfaces)
@@ -221,15 +222,12 @@ class ObstacleDeflected(AbstractField):
         self.base = base
         self.surfaces = surfaces
         self.mirror = None if mirror is None else tuple(jnp.asarray(a) for a in mirror)
-        self.matrix = self.lu = None
-        now = self._geometry_at(0.0)
-        if self.fixed_matrix:
-            self.matrix = self._assemble(now)
-            self.lu = lx.LU().init(lx.MatrixLinearOperator(jax.lax.stop_gradient(self.matrix)),
-                                   {})
-        self.strengths = self.now = None
-        if self.steady:
-            self.strengths, self.now = self._solve(0.0), now
+        if _state is None:
+            # assembled, factorised and solved in one compiled call: op by op, the system's
+            # few hundred small operations each compiled on first use (seconds per scene)
+            _state = _built(ObstacleDeflected(base, surfaces, mirror,
+                                              _state=(None, None, None, None)))
+        self.matrix, self.lu, self.strengths, self.now = _state
 
     # -------------------------------------------------------------------- structure
     @property
@@ -385,8 +383,7 @@ class ObstacleDeflected(AbstractField):
 
     def collocation(self, t=0.0) -> tuple[Array, Array]:
         """The collocation points (F, 3) m and their unit normals (F, 3) at time ``t`` s."""
-        now = self._geometry_at(t)
-        return now.points, now.normals
+        return _collocation(self, jnp.asarray(t, self.surfaces[0].vertices.dtype))
 
     def _velocity(self, now: _Now, strengths: Array, x: Array) -> Array:
         """The unknowns' velocity (P, 3) at points x (P, 3), images excluded."""
@@ -444,6 +441,11 @@ class ObstacleDeflected(AbstractField):
         """The deflected wind (m/s) at positions x (..., 3) m and time t s."""
         return self(x, t)
 
+    def __call__(self, x, t=0.0) -> Array:
+        """The deflected wind (m/s) at positions x (..., 3) m and time t s (compiled once
+        per shape: the panels' sums are many small operations)."""
+        return _evaluate(self, jnp.asarray(x), jnp.asarray(t, self.surfaces[0].vertices.dtype))
+
     # -------------------------------------------------------------------- stability
     def _panel_estimates(self) -> tuple[float, float]:
         """Estimates of the panels' largest speed (m/s) and gradient (1/s), from concrete
@@ -488,6 +490,33 @@ def _point_velocity(sources: Array, strengths: Array, x: Array) -> Array:
     (Q,) m^3/s."""
     u, v, w = _point_kernels(sources, x)
     return jnp.stack([u @ strengths, v @ strengths, w @ strengths], -1)
+
+
+@eqx.filter_jit
+def _evaluate(field: ObstacleDeflected, x: Array, t: Array) -> Array:
+    return jnp.stack(field.velocity_components(split(x), t), axis=-1)
+
+
+@eqx.filter_jit
+def _collocation(field: ObstacleDeflected, t: Array) -> tuple[Array, Array]:
+    now = field._geometry_at(t)
+    return now.points, now.normals
+
+
+@eqx.filter_jit
+def _built(field: ObstacleDeflected):
+    """(matrix, LU state, strengths, geometry) of a field: the matrix and its factors where
+    it is fixed, the strengths and the geometry at t = 0 where the scene is steady."""
+    now = field._geometry_at(0.0)
+    matrix = lu = None
+    if field.fixed_matrix:
+        matrix = field._assemble(now)
+        lu = lx.LU().init(lx.MatrixLinearOperator(jax.lax.stop_gradient(matrix)), {})
+    if not field.steady:
+        return matrix, lu, None, None
+    solved = ObstacleDeflected(field.base, field.surfaces, field.mirror,
+                               _state=(matrix, lu, None, None))
+    return matrix, lu, solved._solve(0.0), now
 
 
 @eqx.filter_jit

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..flow.analysis import FlowSlice, as_flow, stagnation_lines
 from ..flow.field import Flow
-from ..flow.primitives import AbstractPrimitive
+from ..flow.primitives import AbstractField, AbstractPrimitive
 from ._axes import axes_for
 from .glyphs import draw_glyphs
 
@@ -29,15 +29,29 @@ def stagnation_points(flow: Flow | AbstractPrimitive, plane="xy", extent=None, t
     return s.frame.world(s.saddles)
 
 
-def streamlines(flow: Flow | AbstractPrimitive, plane="xy", extent=None, t: float = 0.0,
-                ax=None, *, density: float = 1.2, glyphs: bool = True, stagnation: bool = True,
+def underlying_flow(field) -> Flow:
+    """The :class:`~aerodiff.Flow` inside a scene's wind (a deflected or rigged flow)."""
+    while not isinstance(field, Flow):
+        inner = getattr(field, "base", None) or getattr(field, "flow", None)
+        if inner is None:
+            raise TypeError(f"streamlines: flow must be an aerodiff.Flow, a primitive or a "
+                            f"scene's wind, got {type(field).__name__}")
+        field = inner
+    return field
+
+
+def streamlines(flow: Flow | AbstractPrimitive | AbstractField, plane="xy", extent=None,
+                t: float = 0.0, ax=None, *, density: float = 1.2, glyphs: bool = True,
+                stagnation: bool = True,
                 psi_contours: bool = False, n_contours: int = 24, resolution: int = 160,
                 cmap: str = "viridis", colorbar: bool = True, linewidth: float = 0.9,
                 glyph_size: float = 0.035, labels: bool = True, title: str | None = None):
     """Streamlines of a flow on a plane, coloured by speed, with a glyph per primitive.
 
     Arguments:
-        flow: a :class:`~aerodiff.Flow` (or a single primitive group).
+        flow: a :class:`~aerodiff.Flow` (or a single primitive group), or a scene's wind
+            (``scene.wind``: deflected by its obstacles, its carried groups where their
+            rigs are), whose velocities are drawn with the glyphs of its flow.
         plane: ``"xy"`` (the plane of vertical line primitives), ``"xz"``, ``"yz"``, or
             ``(origin, e1, e2)``: the plane through ``origin`` spanned by ``e1`` and ``e2``
             (made orthonormal). Plane coordinates are u = x . e1, w = x . e2 (m).
@@ -72,10 +86,13 @@ def streamlines(flow: Flow | AbstractPrimitive, plane="xy", extent=None, t: floa
         kind ``kind`` (source, sink, vortex, spiral, doublet, point-source, point-sink,
         point-doublet, uniform): ``"glyph:<kind>:<name>:<k>"`` on every part of it.
     """
+    field = None
+    if isinstance(flow, AbstractField) and not isinstance(flow, Flow | AbstractPrimitive):
+        field, flow = flow, underlying_flow(flow)
     flow = as_flow(flow)
-    s = FlowSlice(flow, plane, extent, t, resolution)
+    s = FlowSlice(flow, plane, extent, t, resolution, field=field)
     ax = axes_for("streamlines", ax, False, figsize=(7, 6))
-    _draw_streamplot(ax, s, density, cmap, colorbar, linewidth)
+    _draw_streamplot(ax, s, density, cmap, colorbar, linewidth, _solid_mask(s, field))
     if psi_contours and s.planar:
         _draw_psi_contours(ax, s, n_contours)
     if stagnation and s.saddles.size:
@@ -95,12 +112,23 @@ def streamlines(flow: Flow | AbstractPrimitive, plane="xy", extent=None, t: floa
     return ax
 
 
-def _draw_streamplot(ax, s: FlowSlice, density, cmap, colorbar, linewidth):
+def _solid_mask(s: FlowSlice, field) -> np.ndarray:
+    """(nw, nu): grid points inside a deflecting obstacle (its panels' field there is not
+    air: no streamlines are drawn in it)."""
+    inside = np.zeros(s.x.shape[:2], bool)
+    for surface in getattr(field, "surfaces", ()):
+        inside |= np.asarray(surface.obstacle.signed_distance(s.x.astype(np.float32), s.t)) < 0
+    return inside
+
+
+def _draw_streamplot(ax, s: FlowSlice, density, cmap, colorbar, linewidth, solid=None):
     from matplotlib.colors import Normalize
 
-    vmax = float(np.percentile(s.speed, 98)) or 1.0
-    stream = ax.streamplot(s.u, s.w, s.vu, s.vw, color=s.speed, cmap=cmap,
-                           norm=Normalize(vmin=0.0, vmax=vmax), density=density,
+    solid = np.zeros(s.speed.shape, bool) if solid is None else solid
+    vmax = float(np.percentile(s.speed[~solid], 98)) if (~solid).any() else 1.0
+    vu, vw = (np.ma.masked_where(solid, c) for c in (s.vu, s.vw))
+    stream = ax.streamplot(s.u, s.w, vu, vw, color=s.speed, cmap=cmap,
+                           norm=Normalize(vmin=0.0, vmax=vmax or 1.0), density=density,
                            linewidth=linewidth, arrowsize=0.8, zorder=2)
     stream.lines.set_gid("streamlines")
     stream.arrows.set_gid("streamline-arrows")

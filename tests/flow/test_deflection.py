@@ -5,6 +5,7 @@ rounding), none through a deflecting ground (exactly, by symmetry), a moving sur
 normal velocity its own, a sink inside a bin fed through the mouth (its whole flux).
 """
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 
 import aerodiff as ad
 from aerodiff.flow.deflection import ObstacleDeflected
+from aerodiff.sim import max_stable_dt, stability_rates
 
 SINK = -1.0
 
@@ -20,7 +22,10 @@ def _flow(**extra):
     return ad.Flow(wind=ad.Uniform([2.0, 0.0, 0.0]), **extra)
 
 
+@eqx.filter_jit
 def _normal_speed(field, t=0.0):
+    """v . n (F,) at the collocation points (F, 3), their normals (F, 3), at time t."""
+    field = field.at(t)
     c, n = field.collocation(t)
     return jnp.sum(field(c, t) * n, -1), c, n
 
@@ -86,7 +91,7 @@ def test_a_moving_surface_carries_its_own_normal_velocity():
     field = _flow().deflected([box])
     assert field.moving and field.fixed_matrix and not field.steady
     for t in (0.5, 1.5):
-        vn, _, n = _normal_speed(field.at(t), t)
+        vn, _, n = _normal_speed(field, jnp.asarray(t))
         assert np.allclose(vn, n @ jnp.array([1.0, 0.5, 0.0]), atol=2e-4)
     # carried by a turning rig: the surface's velocity is the rig's material velocity
     rig = ad.Rig(position=[1.0, 0.0, 0.0],
@@ -95,8 +100,7 @@ def test_a_moving_surface_carries_its_own_normal_velocity():
     still = ad.BoxObstacle(centre=[0.5, 0.0, 0.0], size=[0.4, 0.4, 0.4], deflect=True,
                            panel_size=0.4)
     field = _flow().deflected({"box": still}, rigs={"cart": rig})
-    c, n = field.collocation(0.5)
-    vn = jnp.sum(field.at(0.5)(c, 0.5) * n, -1)
+    vn, c, n = _normal_speed(field, jnp.asarray(0.5))
     material = jnp.stack(rig.point_velocity((c[:, 0], c[:, 1], c[:, 2]), 0.5), -1)
     assert np.allclose(vn, jnp.sum(material * n, -1), atol=2e-4)
 
@@ -105,28 +109,19 @@ def test_bad_deflections_are_refused_by_name():
     ground = ad.Ground(deflect=True)
     sunk = ad.BoxObstacle(centre=[0.0, 0.0, 0.1], size=[0.5, 0.5, 0.5], deflect=True)
     dust = {"dust": ad.Particles(np.array([[0.0, 0.0, 2.0]]))}
-    with pytest.raises(ValueError, match="obstacles.box reaches .* below the deflecting plane"):
+    with pytest.raises(ValueError, match=r"obstacles.box reaches .* below the deflecting plane"):
         ad.Scene(flow=_flow(), bodies=dust, ground=ground, obstacles={"box": sunk})
     plane = ad.PlaneObstacle(point=[0.0, 0.0, 2.0], normal=[0.0, 0.0, -1.0], deflect=True)
-    with pytest.raises(ValueError, match="the ground and obstacles.roof both deflect"):
+    with pytest.raises(ValueError, match=r"the ground and obstacles.roof both deflect"):
         ad.Scene(flow=_flow(), bodies=dust, ground=ground, obstacles={"roof": plane})
-    with pytest.raises(ValueError, match="BoxObstacle.panel_size .* pass deflect=True"):
+    with pytest.raises(ValueError, match=r"BoxObstacle.panel_size .* pass deflect=True"):
         ad.BoxObstacle(centre=[0.0, 0.0, 1.0], size=[1.0, 1.0, 1.0], panel_size=0.1)
-    with pytest.raises(ValueError, match="Bin.panel_size must be a positive length"):
+    with pytest.raises(ValueError, match=r"Bin.panel_size must be a positive length"):
         ad.Bin(centre=[0.0, 0.0, 0.0], radius=0.3, height=0.8, deflect=True, panel_size=-1.0)
 
 
 def test_an_open_sheet_deflects_with_doublet_panels():
-    # a 1 m square plate across the wind, two triangles per 0.5 m square
-    s = np.linspace(-0.5, 0.5, 3)
-    gy, gz = np.meshgrid(s, s, indexing="ij")
-    vertices = np.stack([np.zeros(9), gy.ravel(), 1.0 + gz.ravel()], -1)
-    faces = []
-    for i in range(2):
-        for j in range(2):
-            a, b, c, d = 3 * i + j, 3 * (i + 1) + j, 3 * (i + 1) + j + 1, 3 * i + j + 1
-            faces += [[a, b, c], [a, c, d]]
-    plate = ad.MeshObstacle(vertices, faces, deflect=True)
+    plate = ad.MeshObstacle(*_plate(), deflect=True)
     field = _flow().deflected([plate])
     assert field.surfaces[0].kind == "sheet"
     vn, _, _ = _normal_speed(field)
@@ -136,21 +131,88 @@ def test_an_open_sheet_deflects_with_doublet_panels():
 
 
 def test_the_simulator_feels_the_deflected_wind_and_its_gradient_is_finite():
-    box = ad.BoxObstacle(centre=[1.0, 0.0, 0.5], size=[0.4, 0.4, 0.4], deflect=True,
-                         panel_size=0.4)
-    bodies = ad.Particles(np.array([[0.0, 0.0, 0.5], [0.0, 0.6, 0.5]]), drag=5.0)
-    scene = ad.Scene(flow=_flow(), bodies={"dust": bodies}, obstacles={"box": box},
-                     gravity=[0.0, 0.0, 0.0])
+    # a ball of point sources (a far vortex keeps Weiss's theorem out) ahead of two grains
+    ball = ad.SphereObstacle(centre=[1.0, 0.0, 0.5], radius=0.25, deflect=True,
+                             panel_size=0.3)
+    bodies = {"dust": ad.Particles(np.array([[0.0, 0.0, 0.5], [0.0, 0.6, 0.5]]), drag=0.02)}
+    far = ad.LineVortex(centre=[[1.0, 5.0, 0.0]], strength=[0.1])
+
+    def scene_of(speed):
+        flow = ad.Flow(wind=ad.Uniform(jnp.stack([speed, 0.0, 0.0])), far=far)
+        return ad.Scene(flow=flow, bodies=bodies, obstacles={"ball": ball},
+                        gravity=[0.0, 0.0, 0.0])
+
+    scene = scene_of(jnp.asarray(2.0))
+    assert isinstance(scene.wind, ObstacleDeflected)
+    # the stability check sees the sources' speed and gradient
+    assert scene.wind.gradient_bound() > scene.flow.gradient_bound()
+    assert max_stable_dt(stability_rates(scene)) >= 0.01 / 4
 
     def x_end(speed):
-        s = ad.Scene(flow=ad.Flow(wind=ad.Uniform(jnp.stack([speed, 0.0, 0.0]))),
-                     bodies=scene.bodies, obstacles=scene.obstacles, gravity=scene.gravity)
-        return ad.simulate(s, t1=0.4, dt=0.01, substeps=40).bodies["dust"].positions[-1, 1, 0]
+        final = ad.simulate(scene_of(speed), t1=0.4, dt=0.01, substeps=4,
+                            check_stability=False).bodies["dust"].positions[-1]
+        return final[1, 0], final
 
-    traj = ad.simulate(scene, t1=0.4, dt=0.01, substeps=40)
-    ahead, beside = np.asarray(traj.bodies["dust"].positions[-1])
-    # the dust on the axis is slowed by the stagnating wind ahead of the box; the other
+    grad, final = jax.grad(x_end, has_aux=True)(jnp.asarray(2.0))
+    ahead, beside = np.asarray(final)
+    # the grain on the axis is slowed by the stagnating wind ahead of the ball; the other
     # is not
-    assert ahead[0] < beside[0]
-    grad = jax.grad(x_end)(jnp.asarray(2.0))
+    assert ahead[0] < beside[0] - 0.02
     assert np.isfinite(float(grad)) and float(grad) > 0
+
+
+def _plate(z=1.0):
+    """A 1 m square plate across the wind at height z: 2 x 2 squares of two triangles."""
+    s = np.linspace(-0.5, 0.5, 3)
+    gy, gz = np.meshgrid(s, s, indexing="ij")
+    vertices = np.stack([np.zeros(9), gy.ravel(), z + gz.ravel()], -1)
+    faces = []
+    for i in range(2):
+        for j in range(2):
+            a, b, c, d = 3 * i + j, 3 * (i + 1) + j, 3 * (i + 1) + j + 1, 3 * i + j + 1
+            faces += [[a, b, c], [a, c, d]]
+    return vertices, faces
+
+
+def test_gradients_in_the_obstacles_and_the_flow_match_central_differences(x64):
+    """Through the solve and the point-source and sheet kernels (the source panels' are
+    checked in test_panels.py), in float64."""
+    x = jnp.array([[0.9, 0.2, 1.4], [0.3, 0.7, 0.6]])
+    vertices, faces = _plate()
+    # counted from the sizes they are made with; a solve sets the values later
+    ball = ad.SphereObstacle(centre=[1.5, 0.0, 1.0], radius=0.3, deflect=True, panel_size=0.3)
+    plate = ad.MeshObstacle(vertices, faces, deflect=True)
+
+    @jax.jit
+    def speed(params):
+        radius, lift, wind = params
+        obstacles = {"ball": eqx.tree_at(lambda b: b.radius, ball, radius),
+                     "plate": eqx.tree_at(lambda m: m.vertices, plate,
+                                          plate.vertices.at[4, 0].add(lift))}
+        field = ad.Flow(wind=ad.Uniform(jnp.stack([wind, 0.3 * wind, 0.0]))).deflected(
+            obstacles)
+        return jnp.sum(field(x) ** 2)
+
+    p = jnp.array([0.3, 0.1, 2.0])
+    grad = jax.jit(jax.grad(speed))(p)
+    eps = 1e-6
+    for i in range(p.shape[0]):
+        e = jnp.zeros_like(p).at[i].set(eps)
+        fd = (speed(p + e) - speed(p - e)) / (2 * eps)
+        assert float(grad[i]) == pytest.approx(float(fd), rel=1e-5, abs=1e-8)
+
+
+def test_scene_files_keep_deflect_and_panel_size_and_streamlines_draw_the_scenes_wind():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    box = ad.BoxObstacle(centre=[0.0, 0.0, 0.5], size=[0.8, 0.5, 1.0], deflect=True,
+                         panel_size=0.5)
+    scene = ad.Scene(flow=_flow(), bodies={"p": ad.Particles(np.array([[-1.0, 0.0, 0.5]]))},
+                     obstacles={"box": box})
+    spec = ad.io.to_spec(scene, settings={"t1": 1.0, "dt": 0.01})
+    back = ad.io.loads(ad.io.dumps(spec)).scene
+    assert back.obstacles["box"].deflect and back.obstacles["box"].panel_size == 0.5
+    ax = ad.plot.streamlines(scene.wind, (np.array([0.0, 0.0, 0.5]), [1.0, 0, 0], [0, 1.0, 0]),
+                             extent=(-2.0, 2.0, -1.0, 1.0), resolution=48, stagnation=False)
+    assert ax.findobj(lambda a: a.get_gid() == "streamlines")

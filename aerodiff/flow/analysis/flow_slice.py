@@ -27,6 +27,9 @@ class FlowSlice:
         extent: (u_min, u_max, w_min, w_max) in m, or None for a box round the primitives.
         t: time in s.
         resolution: grid points along the extent's longer side (at least 16 along each).
+        field: the field whose velocities are sampled, when it is not ``flow`` itself (a
+            scene's wind deflected by obstacles, ``Scene.wind``); ``flow`` then places the
+            primitives, and the stream function does not apply.
 
     Attributes:
         frame, t, extent, points (:func:`primitive_points`); ``u`` (nu,) and ``w`` (nw,) the
@@ -37,7 +40,7 @@ class FlowSlice:
     Float64 so that Newton converges and the psi contours are exact to the last digits.
     """
 
-    def __init__(self, flow: Flow, plane, extent, t: float, resolution: int):
+    def __init__(self, flow: Flow, plane, extent, t: float, resolution: int, field=None):
         self.frame: PlaneFrame = plane_frame(plane)
         self.t = float(t)
         self.points = primitive_points(flow, self.frame, self.t)
@@ -51,13 +54,14 @@ class FlowSlice:
         uu, ww = np.meshgrid(self.u, self.w)  # (nw, nu)
         self.x = self.frame.world(np.stack([uu.ravel(), ww.ravel()], -1)).reshape(nw, nu, 3)
         with jax.enable_x64(True):
-            self.flow64 = stagnation.as_float64(flow)
+            self.flow64 = stagnation.as_float64(flow if field is None else field)
             v = np.asarray(_velocity(self.flow64, jnp.asarray(self.x.reshape(-1, 3)),
                                      jnp.asarray(self.t)), float).reshape(self.x.shape)
         self.velocity = v
         self.vu, self.vw = v @ self.frame.e1, v @ self.frame.e2
         self.speed = np.linalg.norm(v, axis=-1)
-        self.planar = branch_cuts.stream_function_applies(flow, self.frame.normal, self.t)
+        self.planar = field is None and branch_cuts.stream_function_applies(
+            flow, self.frame.normal, self.t)
         self._psi: tuple[np.ma.MaskedArray, np.ndarray] | None = None
         self._saddles: tuple[np.ndarray, np.ndarray] | None = None
 
