@@ -148,8 +148,15 @@ def worker(args) -> dict:
 
     import aerodiff as ad
 
+    if args.leaf_ensemble is not None:  # experiment: further leaf draws of the built-in bin
+        from aerodiff.scenes import _cyclone_bin
+        _cyclone_bin.LEAF_ENSEMBLE = args.leaf_ensemble
     problem, make_bodies = build(args.problem, args.body, args.seed, small=args.small)
     kwargs = problem.solve_kwargs()
+    warm = None
+    if args.warm:  # experiment: start from the design solved for particle leaves
+        warm = warm_start(args, problem)
+        problem = warm.pop("problem")
     if args.max_steps:
         kwargs["max_steps"] = args.max_steps
     for item in args.set or ():  # experiments: solve() options as JSON values
@@ -160,14 +167,37 @@ def worker(args) -> dict:
     result = ad.solve(problem.scene, problem.targets, problem.free, **kwargs,
                       verbose=args.verbose)
     seconds = time.perf_counter() - t0
+    polish = None
+    if args.polish:  # experiment: go on from the design with the fair mouth residual
+        polish = json.loads(args.polish)
+        first = result
+        polished = restart(problem, first.scene.flow, first.parameters,
+                           polish.get("inset", 0.005))
+        from aerodiff.design.targets import fair_capture
+        targets = tuple(fair_capture(t, polish.get("inside_rate", 60.0),
+                                     polish.get("robust_scale", 0.1)) if k == 0 else t
+                        for k, t in enumerate(polished.targets))
+        pkw = {**kwargs, **polish.get("set", {})}
+        t1 = time.perf_counter()
+        result = ad.solve(polished.scene, targets, polished.free, **pkw, verbose=args.verbose)
+        seconds += time.perf_counter() - t1
+        polish["polished_caught"] = problem.success(result.report)
+        if polish["polished_caught"] < problem.success(first.report):
+            result = first  # the polish ranks on its own (nudged) start: keep the better
+        polish.update(first_caught=problem.success(first.report),
+                      first_held_out=problem.success(first.holdout_report),
+                      first_steps=first.stats["iterations"],
+                      polish_outcome=result.result.name)
+        result_before = first.initial_report
     out = {
         "problem": args.problem, "body": args.body, "seed": args.seed,
         "isa": os.environ.get("XLA_FLAGS", "native"),
-        "before": problem.success(result.initial_report),
+        "before": problem.success(result_before if polish else result.initial_report),
         "caught": problem.success(result.report),
         "held_out": problem.success(result.holdout_report) if result.holdout_report else None,
         "ensemble": result.stats.get("goal_fraction", {}).get("ensemble"),
         "steps": result.stats["iterations"], "outcome": result.result.name,
+        **({"warm": warm} if warm else {}), **({"polish": polish} if polish else {}),
         "seconds": seconds, "load_cores": load,
         "parameters": {k: np.asarray(v).tolist() for k, v in result.parameters.items()},
     }
@@ -183,6 +213,59 @@ def worker(args) -> dict:
         out["fresh_seconds"] = time.perf_counter() - t1
     del jax
     return out
+
+
+def warm_start(args, problem) -> dict:
+    """Solve the same problem (seed, instruction set) with particle leaves first and return
+    the leaf problem started from that design (:func:`restart`)."""
+    import aerodiff as ad
+
+    particles, _ = build(args.problem, "particles", args.seed, small=args.small)
+    t0 = time.perf_counter()
+    first = ad.solve(particles.scene, particles.targets, particles.free,
+                     **particles.solve_kwargs(), verbose=args.verbose)
+    seconds = time.perf_counter() - t0
+    return {"problem": restart(problem, first.scene.flow, first.parameters),
+            "particle_caught": particles.success(first.report),
+            "particle_held_out": particles.success(first.holdout_report),
+            "particle_steps": first.stats["iterations"], "particle_seconds": seconds}
+
+
+def restart(problem, flow, parameters, inset: float = 0.02):
+    """``problem`` started from the design ``flow`` (its free ``parameters`` nudged
+    ``inset`` of their bound intervals inside the bounds, which a new start must lie
+    strictly within)."""
+    import dataclasses
+
+    import equinox as eqx
+
+    import aerodiff as ad
+
+    scene = eqx.tree_at(lambda s: s.flow, problem.scene, flow)
+    spec = problem.free_spec
+    values = {}
+    for name, (lo, hi) in spec["bounds"].items():
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        values[name] = np.clip(np.asarray(parameters[name], float), lo + inset * (hi - lo),
+                               hi - inset * (hi - lo))
+        scene = _set(scene, name, values[name])
+    for head, *others in spec["ties"]:
+        for other in others:
+            scene = _set(scene, other, values[head])
+    fp = ad.free(scene, *spec["names"], bounds=spec["bounds"], ties=spec["ties"])
+    return dataclasses.replace(problem, scene=scene, free=fp)
+
+
+def _set(scene, name: str, value):
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from aerodiff.design.catalogue import Catalogue, value_at
+
+    path = Catalogue.of(scene).path(name)
+    old = value_at(scene, path)
+    return eqx.tree_at(lambda s: value_at(s, path), scene,
+                       jnp.asarray(value, dtype=jnp.asarray(old).dtype).reshape(jnp.shape(old)))
 
 
 # ----------------------------------------------------------------------------- protocol
@@ -259,6 +342,13 @@ def main(argv=None) -> int:
                         help="time mode: the solve of seed 0 three times each, interleaved, "
                         "with this package and with the aerodiff source tree SRC (e.g. a "
                         "checkout of an earlier commit), and their ratio")
+    parser.add_argument("--warm", action="store_true",
+                        help="experiment: solve the particle problem first and start from it")
+    parser.add_argument("--leaf-ensemble", type=int, default=None, metavar="K",
+                        help="experiment: the cyclone bin's LEAF_ENSEMBLE (further leaf draws)")
+    parser.add_argument("--polish", metavar="JSON",
+                        help='experiment: then go on with the fair mouth residual, e.g. '
+                        '\'{"inside_rate": 60, "robust_scale": 0.1, "set": {"max_steps": 20}}\'')
     parser.add_argument("--out", help="also write the JSON here")
     args = parser.parse_args(argv)
     if args.worker:
@@ -283,6 +373,12 @@ def main(argv=None) -> int:
                     cmd += ["--small"]
                 if args.set:
                     cmd += ["--set", *args.set]
+                if args.warm:
+                    cmd += ["--warm"]
+                if args.leaf_ensemble is not None:
+                    cmd += ["--leaf-ensemble", args.leaf_ensemble]
+                if args.polish:
+                    cmd += ["--polish", args.polish]
                 run = spawn(cmd, env=isa_env(isa))
                 run["isa"] = isa
                 run.setdefault("problem", name)

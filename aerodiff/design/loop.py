@@ -35,6 +35,8 @@ class Steps:
         outcome: how the steps ended, before the design is judged.
         first_step_s: seconds of the first step (compiling included), None without steps.
         seconds: wall time of the loop.
+        best_met: the bodies the best design met on the goals (within their margins), None
+            when no finite design was evaluated.
     """
 
     history: list[dict[str, Any]]
@@ -43,6 +45,7 @@ class Steps:
     outcome: Outcome
     first_step_s: float | None
     seconds: float
+    best_met: int | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,9 +89,10 @@ class _Best:
 
 def run_steps(program: StepProgram, scene: Scene, free: FreeParameters, goals: Goals, *,
               max_steps: int, patience: int, verbose: bool,
-              callback: Callable[..., Any] | None) -> Steps:
+              callback: Callable[..., Any] | None, first: int = 1) -> Steps:
     """Take up to ``max_steps`` compiled steps from ``program.y0`` (see the module
-    docstring); a KeyboardInterrupt ends the loop as :attr:`Outcome.interrupted`."""
+    docstring), numbered from ``first``; a KeyboardInterrupt ends the loop as
+    :attr:`Outcome.interrupted`."""
     history: list[dict[str, Any]] = []
     best = _Best(program.y0)
     outcome = Outcome.max_steps
@@ -104,11 +108,11 @@ def run_steps(program: StepProgram, scene: Scene, free: FreeParameters, goals: G
             first_step_s = seconds if first_step_s is None else first_step_s
             rank = goals.rank(met, loss)
             best.offer(y, rank, loss, finite)
-            entry = {"step": k + 1, "loss": loss, "best_loss": best.loss,
+            entry = {"step": k + first, "loss": loss, "best_loss": best.loss,
                      "met": [int(m) for m in met], "finite": finite, "seconds": seconds}
             history.append(entry)
             if verbose:
-                say(f"  step {k + 1:3d}  loss {loss:.4e}  best {best.loss:.4e}  "
+                say(f"  step {k + first:3d}  loss {loss:.4e}  best {best.loss:.4e}  "
                     f"met [{goals.met_text(met)}]  {seconds:.2f} s")
             if not _called_back(callback, entry, free.values(y) if callback else {}, verbose):
                 outcome = Outcome.callback_failed
@@ -124,7 +128,7 @@ def run_steps(program: StepProgram, scene: Scene, free: FreeParameters, goals: G
         if verbose:
             say("solve: interrupted; keeping the best design so far")
     return Steps(history, best.y, best.loss, outcome, first_step_s,
-                 time.perf_counter() - t_start)
+                 time.perf_counter() - t_start, None if best.rank is None else best.rank[0])
 
 
 def _called_back(callback: Callable[..., Any] | None, entry: dict[str, Any],

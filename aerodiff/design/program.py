@@ -180,7 +180,7 @@ class StepProgram:
             iterate, the solver's state (its arrays), the auxiliary output (loss, met,
             finite) of that iterate, and the solver's verdict.
         state0: the solver's initial state (its arrays).
-        y0: the initial variables, ``free.initial()``.
+        y0: the variables it starts from (``free.initial()`` unless told).
         n_residuals: the length of the residual vector.
         jac_mode: ``"fwd"`` or ``"bwd"`` (least squares), as chosen.
     """
@@ -193,16 +193,17 @@ class StepProgram:
 
 
 def step_program(opt: Solver, residuals: Residuals, free: FreeParameters, scene: Scene,
-                 jac: str) -> StepProgram:
-    """The compiled step of ``opt`` on ``residuals`` (a minimiser sees the loss); ``jac``
-    ``"auto"`` takes forward mode when there are no more free values than residuals."""
+                 jac: str, y0: PyTree | None = None) -> StepProgram:
+    """The compiled step of ``opt`` on ``residuals`` (a minimiser sees the loss) from ``y0``
+    (None: ``free.initial()``); ``jac`` ``"auto"`` takes forward mode when there are no more
+    free values than residuals."""
     is_minimiser = isinstance(opt, optx.AbstractMinimiser)
 
     def fn(y: PyTree, base: Scene) -> tuple[Array, tuple[Array, Array, Array]]:
         r, aux = residuals(y, base)
         return (aux[0], aux) if is_minimiser else (r, aux)
 
-    y0 = free.initial()
+    y0 = free.initial() if y0 is None else y0
     f_struct, aux_struct = eqx.filter_eval_shape(fn, y0, scene)
     n_residuals = int(np.prod(jax.eval_shape(lambda: residuals(y0, scene)[0]).shape))
     jac_mode = jac if jac != "auto" else ("fwd" if free.size <= n_residuals else "bwd")

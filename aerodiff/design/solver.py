@@ -36,7 +36,7 @@ from .program import (
     with_bodies,
 )
 from .shadow import DEFAULT_SHADOW_RATE
-from .targets import AbstractTarget, Avoid, report
+from .targets import AbstractTarget, Avoid, fair_capture, report
 
 
 def solve(
@@ -99,6 +99,11 @@ def solve(
         holdout: an optional ``bodies`` dict not optimised on; the result reports how the
             solved design does on it.
         patience: stop as stalled after this many iterations without a better design.
+            A goal made with :func:`~aerodiff.design.targets.polished` (a mouth's Capture)
+            then gets a polishing stage: unless every goal was met, the solve goes on from
+            its best design for up to that many more steps with the mouth's fair residual
+            (:func:`~aerodiff.design.targets.fair_capture`), and returns the better stage's
+            design by the goals (the history's entries of that stage have ``polish``).
         goals: indices into ``targets`` of the targets that say whether a design succeeds
             (None: all). Designs are ranked by the bodies meeting the goals, then by the
             loss; the others only shape the solve (e.g. a bin's wall).
@@ -139,10 +144,59 @@ def solve(
         say(_opening_line(problem, program, ranked, max_steps))
     steps = run_steps(program, scene, free, ranked, max_steps=max_steps, patience=patience,
                       verbose=verbose, callback=callback)
+    if _polishing(args.targets, args.goals) and steps.outcome in _POLISHED_AFTER:
+        steps = _polish(steps, opt, args.targets, free, sim, scene, ranked, jac=jac,
+                        gradients=gradients, shadow_rate=args.shadow_rate,
+                        regularisation=regularisation, verbose=verbose, callback=callback)
     result = _result(problem, program, steps, args.holdout, args.ensemble, warned)
     if verbose:
         _closing_lines(result)
     return result
+
+
+_POLISHED_AFTER = (Outcome.max_steps, Outcome.stalled, Outcome.converged)
+"""How the steps may end for a polishing stage to follow (not with every goal met, not
+interrupted, failed or diverged)."""
+
+
+def _polishing(targets: Sequence[AbstractTarget], goals: Sequence[int]) -> int:
+    """The polishing steps the goal targets ask for (:func:`~aerodiff.design.targets.polished`;
+    0: none)."""
+    return max((getattr(targets[i], "polish_steps", 0) for i in goals), default=0)
+
+
+def _polish(steps: Steps, opt, targets: list[AbstractTarget], free: FreeParameters,
+            sim: Simulation, scene: Scene, goals: Goals, *, jac: str, gradients: str,
+            shadow_rate: float, regularisation: float, verbose: bool,
+            callback: Callable[..., Any] | None) -> Steps:
+    """Go on from the best design with the polished goals' fair residual
+    (:func:`~aerodiff.design.targets.fair_capture`) for up to their ``polish_steps``; the
+    better of the two stages' best designs, ranked by the goals' bodies met (the stages'
+    losses are of different residuals), is the solve's."""
+    n = _polishing(targets, goals.indices)
+    fair = [fair_capture(t) if getattr(t, "polish_steps", 0) else t for t in targets]
+    if verbose:
+        names = ", ".join(goals.names[i] for i, t in enumerate(targets)
+                          if getattr(t, "polish_steps", 0))
+        say(f"solve: polishing ({names}: a residual that does not credit a flight inside "
+            f"the bin) for up to {n} steps; compiling ...")
+    residuals = residual_function(fair, free, sim, gradients, shadow_rate, regularisation)
+    program = step_program(opt, residuals, free, scene, jac, y0=steps.best_y)
+    more = run_steps(program, scene, free, goals, max_steps=n, patience=n, verbose=verbose,
+                     callback=callback, first=len(steps.history) + 1)
+    history = steps.history + [dict(entry, polish=True) for entry in more.history]
+    seconds = steps.seconds + more.seconds
+    better = more.best_met is not None and (steps.best_met is None
+                                            or more.best_met > steps.best_met)
+    if better or more.outcome in (Outcome.interrupted, Outcome.callback_failed):
+        outcome = more.outcome
+    else:
+        outcome = steps.outcome
+    if not better:
+        return dataclasses.replace(steps, history=history, seconds=seconds, outcome=outcome)
+    return dataclasses.replace(steps, history=history, seconds=seconds, outcome=outcome,
+                               best_y=more.best_y, best_loss=more.best_loss,
+                               best_met=more.best_met)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,9 +224,11 @@ def _opening_line(problem: _Problem, program: StepProgram, goals: Goals,
     free = problem.free
     margined = any(getattr(t, "margin", 0.0) and not isinstance(t, Avoid)
                    for t in problem.targets)
+    polish = _polishing(problem.targets, problem.goals)
     return (f"solve: {free.size} free values ({', '.join(free.names)}), "
             f"{program.n_residuals} residuals, {problem.solver} (jac={program.jac_mode}, "
-            f"{problem.gradients} gradients), up to {max_steps} steps; goals: "
+            f"{problem.gradients} gradients), up to {max_steps} steps"
+            + (f" (then up to {polish} polishing ones)" if polish else "") + "; goals: "
             + ", ".join(goals.names[i] for i in goals.indices)
             + ("; the steps count bodies within each target's margin" if margined else "")
             + "; compiling the first step ...")

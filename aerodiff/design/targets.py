@@ -25,6 +25,7 @@ and a Capture whose region is a solid :class:`~aerodiff.Bin` counts who is insid
 from __future__ import annotations
 
 import abc
+import copy
 import math
 from collections.abc import Sequence
 
@@ -510,6 +511,79 @@ def _soft_min(gap: Array, keep: Array, tau: float) -> Float[Array, " B"]:
     return -tau * jax.nn.logsumexp(jnp.where(keep, -gap / tau, -1e30), axis=0)
 
 
+POLISH_INSIDE_RATE = 60.0
+"""1/s: the polishing residual's loss of credit per second and metre inside the bin (see
+:func:`fair_capture`)."""
+
+POLISH_ROBUST_SCALE = 0.1
+"""m: the polishing residual's Cauchy scale (see :func:`fair_capture`)."""
+
+
+def fair_capture(target: Capture, inside_rate: float = POLISH_INSIDE_RATE,
+                 robust_scale: float | None = POLISH_ROBUST_SCALE) -> Capture:
+    """A copy of a mouth's :class:`Capture` whose residual does not credit a flight inside the
+    bin: the residual :func:`~aerodiff.solve` polishes a design with (see :func:`polished`).
+
+    ``inside_rate`` (1/s, >= 0): each segment's gap grows by it times the time integral, up to
+    the segment's start, of the body's depth inside the bin (behind the mouth's plane and
+    within its radius: the smaller, through :func:`smooth_hinge`), so a body drawn in through
+    the wall loses the credit of rising to just under the mouth from inside, smoothly.
+    ``robust_scale`` (m, > 0, or None): Cauchy's robust loss on each body's residual r,
+    ``s sqrt(log(1 + (r / s)^2))`` (about r below s), so that bodies far from the mouth do
+    not outweigh those nearly caught. ``met`` is unchanged.
+    """
+    if not isinstance(target, Capture) or not isinstance(target.region, Disk):
+        raise ValueError(f"fair_capture: a Capture of a mouth (a Disk), got {target!r}")
+    inside_rate = _check_number("fair_capture", "inside_rate", inside_rate, minimum=0.0)
+    if robust_scale is not None:
+        robust_scale = _check_number("fair_capture", "robust_scale", robust_scale,
+                                     positive=True)
+    out = copy.copy(target)
+    object.__setattr__(out, "inside_rate", inside_rate)
+    object.__setattr__(out, "robust_scale", robust_scale)
+    object.__setattr__(out, "polish_steps", 0)
+    return out
+
+
+def polished(target: Capture, steps: int = 20) -> Capture:
+    """A copy of a mouth's :class:`Capture` that :func:`~aerodiff.solve` goes on with after
+    its steps, for up to ``steps`` more, with the residual of :func:`fair_capture`, unless
+    every goal was met. Capture's own residual credits a body drawn in through the bin's wall
+    for rising inside the bin to just under the mouth: the loss then has a barrier on the way
+    to designs that catch more (``benchmarks/README.md``, "Robustness"), which the fair
+    residual removes; from the start, though, it solves worse. The best design of both stages,
+    ranked by the goals, is the solve's. The built-in cyclone bin's particle problem uses it;
+    a scene file does not keep it."""
+    fair_capture(target)  # the same checks
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+        raise ValueError(f"polished: steps = {steps!r} must be a whole number >= 1")
+    out = copy.copy(target)
+    object.__setattr__(out, "polish_steps", steps)
+    return out
+
+
+def _time_inside(disk: Disk, a: Array, times: Array) -> Float[Array, "S B"]:
+    """Per segment, the time integral (m s) of the body's depth inside the bin before the
+    segment's start: the smaller of its depth behind the mouth's plane and inside its radius
+    (each through :func:`smooth_hinge`) at the frames before, times their steps."""
+    depth = jnp.minimum(smooth_hinge(-disk.height(a)),
+                        smooth_hinge(disk.radius - disk.radial_distance(a)))
+    dt = (times[1:] - times[:-1])[: a.shape[0], None] if times.shape[0] > 1 else \
+        jnp.zeros((1, 1), a.dtype)
+    held = jnp.cumsum(depth * dt, axis=0)
+    return jnp.concatenate([jnp.zeros_like(held[:1]), held[:-1]], axis=0)
+
+
+def _cauchy(r: Array, scale: float) -> Array:
+    """Cauchy's robust loss as a residual, ``scale sqrt(log(1 + (r / scale)^2))`` for
+    r >= 0, smooth at r = 0 (where it is r)."""
+    u = r / scale
+    small = u < 1e-3
+    u_safe = jnp.where(small, 1.0, u)
+    factor = jnp.where(small, 1.0 - 0.25 * u * u, jnp.sqrt(jnp.log1p(u_safe * u_safe)) / u_safe)
+    return r * factor
+
+
 def _entry_depth(disk: Disk, a: Array, b: Array, valid: Array, was_inside: Array,
                  outside: Array) -> Float[Array, " B"]:
     """Per body, the depth below the mouth (m) at which it went into the bin through its
@@ -605,6 +679,9 @@ class Capture(AbstractTarget):
     entry_penalty: float = eqx.field(static=True)
     margin: float = eqx.field(static=True)
     rig: str | None = eqx.field(static=True)
+    inside_rate: float = eqx.field(static=True)
+    robust_scale: float | None = eqx.field(static=True)
+    polish_steps: int = eqx.field(static=True)
 
     def __init__(self, bodies: str, region: AbstractRegion, by: float, *,
                  indices: Sequence[int] | None = None, weight: float = 1.0,
@@ -618,6 +695,8 @@ class Capture(AbstractTarget):
         self.entry_penalty = _check_number(f"Capture({bodies})", "entry_penalty",
                                            entry_penalty, minimum=0.0)
         self.margin = _check_number(f"Capture({bodies})", "margin", margin, minimum=0.0)
+        # the polishing residual and stage (fair_capture, polished), not arguments
+        self.inside_rate, self.robust_scale, self.polish_steps = 0.0, None, 0
         if rig is not None and not isinstance(rig, str):
             raise ValueError(f"Capture({bodies}): rig = {rig!r} must be the name of the "
                              "scene's rig whose coordinates the region is written in")
@@ -688,7 +767,10 @@ class Capture(AbstractTarget):
             x = interpolate(traj.times, c, self.by)
             return self.weight * goal_hinge(self.region.signed_distance(x) + self.margin)
         segments = _segments_to(traj.times, c, self.by)
-        return self.weight * goal_hinge(self._mouth_distance(segments, self.region))
+        if self.inside_rate:
+            segments = (*segments, traj.times)
+        r = goal_hinge(self._mouth_distance(segments, self.region))
+        return self.weight * (r if self.robust_scale is None else _cauchy(r, self.robust_scale))
 
     def _check_rig(self, scene) -> None:
         """The named rig is the scene's and carries this bin; a carried bin names its rig."""
@@ -713,8 +795,10 @@ class Capture(AbstractTarget):
         came from passing through ``mouth`` (shrunk by the margin), m: the soft minimum of
         the segments' gaps, plus the entry term when ``entry_penalty`` > 0."""
         disk = _shrunk(mouth, self.margin)
-        a, b, valid = segments
+        a, b, valid = segments[:3]
         gap = _mouth_gap(disk, a, b)
+        if len(segments) > 3:  # inside_rate: the credit of a flight inside the bin is lost
+            gap = gap + self.inside_rate * _time_inside(disk, a, segments[3])
         # Segments after the deadline drop out.
         keep = valid[:, None]
         if not self.entry_penalty:
