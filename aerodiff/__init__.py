@@ -45,6 +45,7 @@ if _TYPE_CHECKING:  # the same names, for type checkers and editors
     from .design import report as report
     from .design import solve as solve
     from .flow import AbstractPrimitive as AbstractPrimitive
+    from .flow import CircleDeflected as CircleDeflected
     from .flow import Deflected as Deflected
     from .flow import Flow as Flow
     from .flow import LineDoublet as LineDoublet
@@ -110,6 +111,7 @@ _EXPORTS: dict[str, str] = {
     "PointDoublet": "flow",
     "PointSource": "flow",
     "SphereDeflected": "flow",
+    "CircleDeflected": "flow",
     "SpiralVortex": "flow",
     "Track": "flow",
     "Uniform": "flow",
@@ -142,7 +144,8 @@ _EXPORTS: dict[str, str] = {
 __all__ = [
     "RESULTS", "AbstractBody", "AbstractObstacle", "AbstractPrimitive", "AbstractRegion",
     "AbstractTarget", "Avoid", "Bin", "BodyTrajectory", "Box", "BoxObstacle", "Capture",
-    "Contact", "Cylinder", "CylinderObstacle", "Deflected", "DesignResult", "Disk", "Flow",
+    "CircleDeflected", "Contact", "Cylinder", "CylinderObstacle", "Deflected", "DesignResult",
+    "Disk", "Flow",
     "FreeParameters", "Ground", "Keyframe", "Land", "Leaves", "LineDoublet", "LineSource",
     "LineVortex", "MeshObstacle", "Orient", "Outcome", "Particles", "Path", "PlaneObstacle",
     "Point", "PointDoublet", "PointSource", "Rig", "Scene", "SimulationError", "Sphere",

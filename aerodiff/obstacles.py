@@ -466,10 +466,14 @@ class BoxObstacle(AbstractObstacle):
 
 class CylinderObstacle(AbstractObstacle):
     """A solid capped cylinder of ``radius`` (m) around the segment from ``centre`` (3,) m
-    to ``centre + axis`` (``axis`` (3,) m gives direction and length), with flat caps.
+    to ``centre + axis`` (``axis`` (3,) m gives direction and length), with flat caps; with
+    ``capped=False`` an infinite one along the line through ``centre`` along ``axis`` (a
+    post, a trunk).
 
-    With ``deflect=True`` the wind goes around it: source panels of about ``panel_size``
-    m (default: 16 round; ``aerodiff.flow.deflection``)."""
+    With ``deflect=True`` the wind goes around it: a capped one gets source panels of
+    about ``panel_size`` m (default: 16 round; ``aerodiff.flow.deflection``); an infinite
+    one the circle theorem's images (exact, ``aerodiff.flow.images.CircleDeflected``), for
+    uniform streams and lines along it, alone or over a ground across its axis."""
 
     centre: Float[Array, "3"] | Track
     axis: Float[Array, "3"]
@@ -478,9 +482,14 @@ class CylinderObstacle(AbstractObstacle):
     deflect: bool = eqx.field(static=True)
     panel_size: float | None = eqx.field(static=True)
     panel_counts: tuple[int, ...] = eqx.field(static=True)
+    capped: bool = eqx.field(static=True)
 
     def __init__(self, centre, axis, radius, contact: Contact | None = None,
-                 deflect: bool = False, panel_size: float | None = None):
+                 deflect: bool = False, panel_size: float | None = None,
+                 capped: bool = True):
+        if not isinstance(capped, bool):
+            raise TypeError(f"CylinderObstacle.capped must be True or False, got {capped!r}")
+        self.capped = capped
         self.centre = _position("CylinderObstacle.centre", centre)
         self.axis = as_float_array("CylinderObstacle.axis", axis, (3,))
         self.radius = as_float_array("CylinderObstacle.radius", radius, ())
@@ -490,7 +499,10 @@ class CylinderObstacle(AbstractObstacle):
         self.deflect = _deflect("CylinderObstacle", deflect)
         self.panel_size = _panel_size("CylinderObstacle", panel_size, deflect)
         self.panel_counts = ()
-        if deflect:
+        if deflect and not capped and panel_size is not None:
+            raise ValueError("CylinderObstacle.panel_size: an infinite cylinder (capped=False) "
+                             "deflects by the circle theorem, without panels")
+        if deflect and capped:
             _concrete("CylinderObstacle", (self.axis, self.radius))
             r, length = float(self.radius), float(np.linalg.norm(np.asarray(self.axis)))
             size = self.panel_size or 2.0 * np.pi * r / 16
@@ -501,6 +513,9 @@ class CylinderObstacle(AbstractObstacle):
         """Panels on the caps and the side, ``panel_counts`` = (round, across a cap, along)."""
         from .flow.panels import lathe_surface, round_ring
 
+        if not self.capped:
+            raise ValueError("an infinite CylinderObstacle (capped=False) has no panel "
+                             "surface: it deflects by the circle theorem")
         ring, cap, side = self.panel_counts
         length = safe_norm(self.axis)
         zero = jnp.zeros_like(length)
@@ -515,11 +530,15 @@ class CylinderObstacle(AbstractObstacle):
         a = self.axis / length
         d = x - _fixed(self.centre)
         s = jnp.sum(d * a)
+        if not self.capped:
+            return safe_norm(d - s * a) - self.radius
         q = jnp.stack([safe_norm(d - s * a) - self.radius, jnp.abs(s - 0.5 * length)
                        - 0.5 * length])
         return _box_distance(q)
 
     def extent(self):
+        if not self.capped:
+            return None  # unbounded along its axis
         c, a, r = _keyframes(self.centre), np.asarray(self.axis, float), float(self.radius)
         # a cap's disk reaches r sqrt(1 - a_i^2 / |a|^2) along axis i
         reach = r * np.sqrt(np.clip(1.0 - a**2 / np.sum(a**2), 0.0, 1.0))

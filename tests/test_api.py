@@ -15,7 +15,8 @@ import aerodiff as ad
 
 TOP_LEVEL = [
     'AbstractBody', 'AbstractObstacle', 'AbstractPrimitive', 'AbstractRegion', 'AbstractTarget',
-    'Avoid', 'Bin', 'BodyTrajectory', 'Box', 'BoxObstacle', 'Capture', 'Contact', 'Cylinder',
+    'Avoid', 'Bin', 'BodyTrajectory', 'Box', 'BoxObstacle', 'Capture', 'CircleDeflected',
+    'Contact', 'Cylinder',
     'CylinderObstacle', 'Deflected', 'DesignResult', 'Disk', 'Flow', 'FreeParameters', 'Ground',
     'Keyframe', 'Land', 'Leaves', 'LineDoublet', 'LineSource', 'LineVortex', 'MeshObstacle',
     'Orient', 'Outcome', 'Particles', 'Path', 'PlaneObstacle', 'Point', 'PointDoublet',
@@ -55,7 +56,10 @@ SIGNATURES = {
     'aerodiff.Cylinder': '(centre, axis, radius)',
     'aerodiff.CylinderObstacle': (
         "(centre, axis, radius, contact: 'Contact | None' = None, deflect: 'bool' = False, "
-        "panel_size: 'float | None' = None)"
+        "panel_size: 'float | None' = None, capped: 'bool' = True)"
+    ),
+    'aerodiff.CircleDeflected': (
+        "(flow: 'Flow', centre, axis, radius, base: 'AbstractField | None' = None)"
     ),
     'aerodiff.Deflected': (
         "(flow: 'Flow', point, normal=(0.0, 0.0, 1.0), *, vertical: 'bool' = False)"

@@ -37,7 +37,7 @@ def run_page(page: Path, folder: Path, monkeypatch) -> tuple[dict, str]:
 
 
 def test_the_readme_has_the_examples_this_file_checks():
-    assert len(python_blocks(ROOT / "README.md")) == 3
+    assert len(python_blocks(ROOT / "README.md")) == 4
 
 
 def test_docs_examples_run(tmp_path, monkeypatch):
@@ -66,6 +66,11 @@ def test_readme_examples_run_and_do_what_the_text_says(tmp_path, monkeypatch):
     assert "14 of 20 leaves in the bin at 2 s" in printed
     z = np.asarray(ns["chased"]["leaves"].positions)[:, -1, 2]
     assert np.all(z[ns["chased"].times <= 1.0] == z[0])  # the last waits until 1 s
+    # wind around obstacles: "draws air in through the wall at 3.6 m/s; around the bin none
+    # comes through it ... 24 m/s down instead of 7"
+    free, walled = (np.asarray(f(ns["points"])) for f in (ns["sink"], ns["walled"].wind))
+    assert free[0, 0] < -3.0 and walled[0, 0] > 0.0
+    assert walled[1, 2] < 3.0 * free[1, 2] < 0.0
     # inverse design: "none of the 20 in the ball to begin with ... brings all 20 there"
     result = ns["result"]
     assert result.result.successful, result.message

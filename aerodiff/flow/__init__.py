@@ -2,6 +2,7 @@
 
 from ..tracks import Track as Track
 from .field import Flow as Flow
+from .images import CircleDeflected as CircleDeflected
 from .images import Deflected as Deflected
 from .images import SphereDeflected as SphereDeflected
 from .images import plane_image as plane_image

@@ -609,7 +609,13 @@ def deflected_wind(flow, ground=None, obstacles=None, rigs=None, prebuilt=None,
             plane with carried flow groups, a deflecting plane that moves under panels, an
             obstacle that cannot deflect (see ``AbstractObstacle.surface``).
     """
-    from ..obstacles import AbstractObstacle, PlaneObstacle, SphereObstacle, place
+    from ..obstacles import (
+        AbstractObstacle,
+        CylinderObstacle,
+        PlaneObstacle,
+        SphereObstacle,
+        place,
+    )
     from ..rigs import carried_by
     from .images import Deflected, SphereDeflected
     from .rigged import RiggedFlow
@@ -662,16 +668,48 @@ def deflected_wind(flow, ground=None, obstacles=None, rigs=None, prebuilt=None,
         base = flow
     if not solids:
         return base
-    if not build:
+    if not build and not any(isinstance(o, CylinderObstacle) and not o.capped
+                             for o in solids.values()):
         for n, o in solids.items():
             surface_of(n, o, mirror)
         return None
     if prebuilt is not None:
         return eqx.tree_at(lambda f: f.base, prebuilt, base)
     _check_outside(flow, solids, carried)
+    columns = [n for n, o in solids.items() if isinstance(o, CylinderObstacle) and not o.capped]
+    if columns:
+        return _column(flow, base, solids, columns[0], planes, carried, build)
     if len(solids) == 1 and mirror is None and not carried:
         (only,) = solids.values()
         if isinstance(only, SphereObstacle) and _sphere_theorem_applies(flow, only):
             return SphereDeflected(flow, only.centre, only.radius)
     surfaces = [surface_of(n, o, mirror) for n, o in solids.items()]
     return ObstacleDeflected(base, surfaces, mirror)
+
+
+def _column(flow, base, solids: dict, name: str, planes, carried, build: bool):
+    """An infinite deflecting cylinder: the circle theorem's images of ``base`` (the flow,
+    or the flow over a ground across the cylinder's axis), alone."""
+    from .images import CircleDeflected
+
+    column = solids[name]
+    if len(solids) > 1:
+        other = next(n for n in solids if n != name)
+        raise ValueError(f"obstacles.{name} is an infinite cylinder that deflects the wind and "
+                         f"obstacles.{other} deflects it too: the circle theorem's images of "
+                         "panels are not built; make one of them deflect=False")
+    if carried or _moves(column):
+        raise ValueError(f"obstacles.{name}: an infinite deflecting cylinder stands still "
+                         "and takes no carried flow groups (the circle theorem's images)")
+    if planes and is_concrete(column.axis):
+        normal = np.asarray(planes[0][1].normal if hasattr(planes[0][1], "normal")
+                            else (0.0, 0.0, 1.0), np.float64)
+        a = np.asarray(column.axis, np.float64)
+        cos = abs(a @ normal) / (np.linalg.norm(a) * np.linalg.norm(normal))
+        if cos < 1.0 - 1e-6:
+            raise ValueError(f"obstacles.{name} is an infinite cylinder that is not "
+                             f"perpendicular to {planes[0][0]}, which deflects the wind too: "
+                             "their images together are built only for a cylinder across "
+                             "the plane")
+    field = CircleDeflected(flow, column.centre, column.axis, column.radius, base=base)
+    return field if build else None

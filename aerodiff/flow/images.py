@@ -488,3 +488,128 @@ def _sphere_sources(group: PointSource, o, a, y, t) -> Components:
 
 
 __all__ = ["Deflected", "SphereDeflected", "plane_image"]
+
+
+class CircleDeflected(AbstractField):
+    """A two-dimensional flow with an infinite circular cylinder in it (the Milne-Thomson
+    circle theorem): v . n = 0 on the cylinder, the flow unchanged far away.
+
+    In the plane across the axis, with z the complex offset from the axis and W = u - i v
+    the complex velocity, a flow f whose singularities lie outside the cylinder of radius
+    a becomes f(z) + conj(f(a^2 / conj(z))), whose image part has the complex velocity
+    ``-(a^2 / z^2) conj(W(a^2 / conj(z)))``: the flow read at the inverse point (inside the
+    cylinder, where it is analytic) and turned. So one rule images every kind the flow may
+    hold, whatever its profile: uniform streams (the part along the axis passes by
+    unchanged) and line primitives parallel to the axis (sources, vortices, spirals,
+    doublets) whose cores stay clear of the cylinder, unwindowed. Other groups are refused
+    by name. Inside the cylinder the image is read at the inverse point (finite).
+
+    Arguments:
+        flow: the :class:`Flow` (checked as above).
+        centre: a point of the axis (3,) m.
+        axis: the axis direction (3,) (any length).
+        radius: a, m.
+        base: the field the image is taken of, when it is not ``flow`` itself (``flow``
+            deflected by a ground across the axis, which keeps it two-dimensional).
+    """
+
+    flow: Flow
+    base: AbstractField
+    centre: Float[Array, "3"]
+    axis: Float[Array, "3"]
+    radius: Float[Array, ""]
+
+    def __init__(self, flow: Flow, centre, axis, radius, base: AbstractField | None = None):
+        if not isinstance(flow, Flow):
+            raise TypeError(f"CircleDeflected.flow must be an aerodiff.Flow, got "
+                            f"{type(flow).__name__}")
+        self.flow = flow
+        self.base = flow if base is None else base
+        if isinstance(centre, Track):
+            raise TypeError("a deflecting infinite cylinder cannot move (its centre is a Track)")
+        self.centre = as_float_array("CircleDeflected.centre", centre, (3,))
+        self.axis = as_float_array("CircleDeflected.axis", axis, (3,))
+        check_nonzero_vectors("CircleDeflected.axis", self.axis)
+        self.radius = as_float_array("CircleDeflected.radius", radius, ())
+        for name, group in flow.groups.items():
+            if getattr(group, "window", None) is not None:
+                raise ValueError(f"flow.{name} is windowed: the circle theorem needs a flow "
+                                 "that is the same all along the cylinder")
+            if not isinstance(group, Uniform | AbstractLinePrimitive):
+                raise ValueError(f"flow.{name}: the circle theorem images uniform streams "
+                                 f"and lines along the cylinder, not a {type(group).__name__}")
+        if is_concrete((flow, self.centre, self.axis, self.radius)):
+            self._check()
+
+    def _check(self) -> None:
+        e = np.asarray(self.axis, np.float64)
+        e = e / np.linalg.norm(e)
+        o, a = np.asarray(self.centre, np.float64), float(self.radius)
+        for name, group in self.flow.groups.items():
+            if not isinstance(group, AbstractLinePrimitive):
+                continue
+            axes = (np.array([[0.0, 0.0, 1.0]]) if group.axis is None
+                    else np.asarray(param_keyframe_values(group.axis), np.float64).reshape(-1, 3))
+            cos = np.abs(axes @ e) / np.linalg.norm(axes, axis=-1)
+            if np.any(cos < 1.0 - ANGLE_TOLERANCE):
+                raise ValueError(f"flow.{name}: a line not parallel to the cylinder's axis "
+                                 "(the circle theorem is two-dimensional)")
+            c = np.asarray(param_keyframe_values(group.centre), np.float64)  # (M, K, 3)
+            d = c - o
+            rho = np.linalg.norm(d - (d @ e)[..., None] * e, axis=-1)
+            core = np.broadcast_to(np.asarray(param_keyframe_values(group.core_radius),
+                                              np.float64), rho.shape)
+            clear = rho - core - a
+            if np.any(clear < 0):
+                m, k = (int(i) for i in np.argwhere(clear < 0)[0])
+                raise ValueError(
+                    f"flow.{name}.centre[{k}] (keyframe {m}) is within its core radius of "
+                    "the deflecting cylinder or inside it: the circle theorem needs the "
+                    "line and its core outside the cylinder")
+
+    def _frame(self):
+        from .._numerics import perpendicular_frame
+
+        e = unit(self.axis)
+        e1, e2 = perpendicular_frame(e)
+        return e, e1, e2
+
+    def velocity_terms(self, X: Components, t) -> Components:
+        """The base field's terms plus the image's at points (X, Y, Z)."""
+        e, e1, e2 = self._frame()
+        o, a2 = self.centre, self.radius * self.radius
+        d = (X[0] - o[0], X[1] - o[1], X[2] - o[2])
+        p = d[0] * e1[0] + d[1] * e1[1] + d[2] * e1[2]  # in-plane coordinates (p, q)
+        q = d[0] * e2[0] + d[1] * e2[1] + d[2] * e2[2]
+        s = d[0] * e[0] + d[1] * e[1] + d[2] * e[2]
+        r2 = p * p + q * q
+        # inside the cylinder the image is read at the inverse point (finite, continuous)
+        deep = r2 < 1e-12 * a2
+        r2 = jnp.where(deep, a2, r2)
+        inside = r2 < a2
+        scale = jnp.where(inside, a2 / r2, 1.0)
+        p, q, r2 = p * scale, q * scale, r2 * scale * scale
+        k = a2 / r2  # the inverse point of (p, q): k (p, q)
+        xi = tuple(o[i] + k * p * e1[i] + k * q * e2[i] + s * e[i] for i in range(3))
+        w = self.base.velocity_components(xi, t)
+        ui = w[0] * e1[0] + w[1] * e1[1] + w[2] * e1[2]
+        vi = w[0] * e2[0] + w[1] * e2[1] + w[2] * e2[2]
+        # -(a^2 / z^2) (ui + i vi), z = p + i q: a^2 / z^2 = a^2 conj(z)^2 / r^4
+        re, im = (p * p - q * q) / (r2 * r2), -2.0 * p * q / (r2 * r2)
+        iu = -a2 * (re * ui - im * vi)  # real part of the image's W: its u
+        iv = a2 * (re * vi + im * ui)  # minus the imaginary part: its v
+        iu, iv = jnp.where(deep, 0.0, iu), jnp.where(deep, 0.0, iv)
+        u, v, ww = self.base.velocity_terms(X, t)
+        return (u + iu * e1[0] + iv * e2[0], v + iu * e1[1] + iv * e2[1],
+                ww + iu * e1[2] + iv * e2[2])
+
+    def speed_bound(self) -> float:
+        """An upper bound of |v| (m/s): the image's speed is at most the flow's inside the
+        cylinder (|a^2 / z^2| <= 1 outside it)."""
+        return 2.0 * self.base.speed_bound()
+
+    def gradient_bound(self) -> float:
+        """An upper bound of |grad v| (1/s): d/dz of the image is 2 a^2 / z^3 conj(W*) plus
+        a^4 / (z^2 conj(z)^2) conj(W'*), at most 2 |W| / a + |W'| outside the cylinder."""
+        return float(self.base.gradient_bound() * 2.0
+                     + 2.0 * self.base.speed_bound() / float(self.radius))

@@ -330,7 +330,7 @@ def _obstacle(source: str, name: str, table) -> AbstractObstacle:
                                          for k, v in contact.items()})
             except (ValueError, TypeError) as e:
                 raise wrapped_error(at, e, "Contact", contact_params, key) from None
-        elif key in ("closed", "deflect"):
+        elif key in ("closed", "deflect", "capped"):
             kwargs[key] = read_boolean(at, key, value)
         elif key == "panel_size":
             kwargs[key] = read_number(at, key, value)

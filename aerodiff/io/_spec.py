@@ -249,6 +249,9 @@ def _obstacle_table(where: str, obstacle) -> dict[str, Any]:
         elif key == "panel_size":
             if value is not None:
                 table[key] = float(value)
+        elif key == "capped":
+            if not value:
+                table[key] = False
         elif key == "shape":
             if value != "round":
                 table[key] = value

@@ -216,3 +216,30 @@ def test_scene_files_keep_deflect_and_panel_size_and_streamlines_draw_the_scenes
     ax = ad.plot.streamlines(scene.wind, (np.array([0.0, 0.0, 0.5]), [1.0, 0, 0], [0, 1.0, 0]),
                              extent=(-2.0, 2.0, -1.0, 1.0), resolution=48, stagnation=False)
     assert ax.findobj(lambda a: a.get_gid() == "streamlines")
+
+
+def test_an_infinite_post_deflects_by_the_circle_theorem_over_the_ground():
+    """Exact: no normal velocity on the post, 2 U at its sides in a cross wind, nothing
+    through the ground, the axial part of the wind untouched."""
+    post = ad.CylinderObstacle(centre=[0.0, 0.0, 0.0], axis=[0.0, 0.0, 1.0], radius=0.5,
+                               deflect=True, capped=False)
+    flow = ad.Flow(wind=ad.Uniform([2.0, 0.0, 0.7]),
+                   swirl=ad.LineVortex(centre=[[0.0, 2.0, 0.0]], strength=[1.5],
+                                       core_radius=0.2))
+    field = flow.deflected({"post": post}, ground=ad.Ground(deflect=True))
+    assert isinstance(field, ad.CircleDeflected)
+    theta = np.linspace(0.0, 2 * np.pi, 64)
+    ring = np.stack([0.5 * np.cos(theta), 0.5 * np.sin(theta), np.linspace(0.0, 3.0, 64)], -1)
+    v = np.asarray(field(jnp.asarray(ring)))
+    assert np.max(np.abs(v[:, 0] * np.cos(theta) + v[:, 1] * np.sin(theta))) < 1e-5
+    assert np.max(np.abs(np.asarray(field(jnp.asarray(ring * [3.0, 3.0, 0.0])))[:, 2])) < 1e-6
+    alone = ad.Flow(wind=ad.Uniform([2.0, 0.0, 0.0])).deflected([post])
+    assert np.allclose(alone(jnp.array([[0.0, 0.5, 1.0]])), [[4.0, 0.0, 0.0]], atol=1e-5)
+    with pytest.raises(ValueError, match=r"flow.up is windowed"):
+        ad.Flow(up=ad.Uniform([0.0, 0.0, 1.0], window=ad.Window(ad.Sphere([0.0, 0, 0], 1.0)))
+                ).deflected([post])
+    with pytest.raises(ValueError, match=r"not perpendicular to the ground"):
+        tilted = ad.CylinderObstacle([0.0, 0.0, 0.0], [1.0, 0.0, 1.0], 0.5, deflect=True,
+                                     capped=False)
+        ad.Scene(flow=flow, bodies={"p": ad.Particles(np.array([[2.0, 0.0, 1.0]]))},
+                 ground=ad.Ground(deflect=True), obstacles={"post": tilted})
