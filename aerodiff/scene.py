@@ -178,4 +178,6 @@ def wind_of(flow: Flow, ground: Ground | None, obstacles: dict[str, AbstractObst
     (``flow`` itself when neither applies): see
     :func:`~aerodiff.flow.deflection.deflected_wind` (``prebuilt``: its panel system,
     built once)."""
-    return deflected_wind(flow, ground, obstacles, rigs, prebuilt)
+    wind = deflected_wind(flow, ground, obstacles, rigs, prebuilt)
+    assert wind is not None  # built
+    return wind

@@ -1,33 +1,41 @@
-"""Wind that goes around solid obstacles: one joint source-panel system for a scene.
+"""Wind that goes around solid obstacles: one joint system of unknowns for a scene.
 
-Each obstacle made with ``deflect=True`` (a box, cylinder, bin, closed mesh, or a sphere
-the sphere theorem cannot take) gives its closed surface (``AbstractObstacle.surface``),
-cut into flat triangles that carry uniform source densities sigma (m/s; the field of one
-is exact: ``aerodiff.flow.panels``). The panels of *all* of them form one linear system,
-so obstacles deflect each other's wind as well as the flow's: the normal velocity of
-(wind + every panel) vanishes at every face's centroid, or equals the surface's own normal
-velocity on a moving obstacle::
+Each obstacle made with ``deflect=True`` (a box, cylinder, bin, mesh, or a sphere the
+sphere theorem cannot take) says what its unknowns are (``AbstractObstacle.panel_surface``):
 
-    A sigma = n . (u_surface - v_base)(c),    A_ij = n_i . v_j(c_i) per unit sigma_j
+* source triangles on a closed surface (box, capped cylinder, closed mesh): uniform source
+  densities sigma (m/s), the exact field of each (``aerodiff.flow.panels``), collocated at
+  the faces' centroids;
+* point sources inside a sphere, under the vertices of an icosphere, collocated at the
+  vertices with the sphere's exact normals (a desingularised method: smooth on the surface);
+* a doublet sheet on a thin wall's mid-surface (a bin, an open mesh): a vortex ring round
+  each triangle, collocated at the centroids.
+
+All of them form one linear system, so obstacles deflect each other's wind as well as the
+flow's: the normal velocity of (wind + every unknown's field) vanishes at every collocation
+point, or equals the surface's own normal velocity on a moving obstacle::
+
+    A s = n . (u_surface - v_base)(c),    A_ij = n_i . v_j(c_i) per unit s_j
 
 ``v_base`` is the wind without these obstacles: the flow, its carried groups where their
-rigs put them, and a deflecting plane's (the ground's) images. With such a plane the
-panels are mirrored across it as well (each panel's image is R v_j(M x), M the mirror and
-R its reflection), so the plane stays a streamline exactly, and the image's part enters
-A: A_ij += n_i . R v_j(M c_i). A face lying on the plane (a bin standing on the ground)
-is inside the body and its image together and gets no panel; a face below it is refused.
+rigs put them, and a deflecting plane's (the ground's) images. With such a plane every
+unknown is mirrored across it as well (its image is R v_j(M x), M the mirror and R its
+reflection), so the plane stays a streamline exactly, and the image's part enters A:
+A_ij += n_i . R v_j(M c_i). A face lying on the plane (a box standing on the ground) is
+inside the body and its image together and gets no unknown; a body below it is refused.
 
 When the matrix is built: for obstacles that stand still it is assembled and
 LU-factorised (lineax) once, when the field is built. One moving obstacle alone (a Track
-position or a rig), with no deflecting plane, moves rigidly with its panels, which leaves
+position or a rig), with no deflecting plane, moves rigidly with its unknowns, which leaves
 A unchanged: the same factors serve every time. Otherwise (two obstacles moving relative
 to each other, or a moving one over a mirror) A is assembled and solved at each evaluation
 time. The strengths are solved once for a steady scene and at each time otherwise.
 
-Accuracy is that of constant panels (the module docstring of ``aerodiff.flow.panels``):
-exact at the centroids, a first-order error between them that shrinks with
-``panel_size``. Cost: per evaluation point, a few logs and an arctan per panel (and as
-many again for the images): the obstacle's panel count sets the simulation's price.
+Accuracy and cost (``benchmarks/README.md``, "Wind around obstacles"): exact at the
+collocation points; between them a first-order error for source panels (1.8% of the free
+stream, median, in a box's faces at 0.25 m panels), about 1% for the bin's sheet and below
+0.1% for a sphere's point sources. Per evaluation point one unknown costs 2 (point source),
+5 (sheet edge) or 23 (source triangle) point-source primitives, twice over a mirror.
 """
 
 from __future__ import annotations
@@ -221,7 +229,8 @@ class ObstacleDeflected(AbstractField):
             raise ValueError("ObstacleDeflected needs at least one deflecting surface")
         self.base = base
         self.surfaces = surfaces
-        self.mirror = None if mirror is None else tuple(jnp.asarray(a) for a in mirror)
+        self.mirror = None if mirror is None else (jnp.asarray(mirror[0]),
+                                                   jnp.asarray(mirror[1]))
         if _state is None:
             # assembled, factorised and solved in one compiled call: op by op, the system's
             # few hundred small operations each compiled on first use (seconds per scene)
@@ -297,6 +306,7 @@ class ObstacleDeflected(AbstractField):
             n = surface.world_normals(t, world)
             points.append(world)
             normals.append(n)
+            assert surface.depth is not None  # a "points" surface has one
             sources.append(world - jnp.broadcast_to(surface.depth, world.shape[:1])[:, None] * n)
         for k in layout.sheets:
             g = _geometry(vertices, self._faces(k))
@@ -334,7 +344,9 @@ class ObstacleDeflected(AbstractField):
             edges, incidence = _edges_of(self.surfaces[k].faces)
             edges = edges + layout.offsets[k]
             a, b = now.vertices[edges[:, 0]], now.vertices[edges[:, 1]]
-            core = jnp.broadcast_to(self.surfaces[k].core, (edges.shape[0],))
+            core = self.surfaces[k].core
+            assert core is not None  # a sheet has one
+            core = jnp.broadcast_to(core, (edges.shape[0],))
             u, v, w = _segment_kernels(a, b, x, core)
             along = normals[:, :1] * u + normals[:, 1:2] * v + normals[:, 2:] * w  # (P, E)
             columns.append(along @ jnp.asarray(incidence, along.dtype))
@@ -404,7 +416,9 @@ class ObstacleDeflected(AbstractField):
             count = len(self.surfaces[k].faces)
             edges, incidence = _edges_of(self.surfaces[k].faces)
             circulation = jnp.asarray(incidence, strengths.dtype) @ strengths[start:start + count]
-            core = jnp.broadcast_to(self.surfaces[k].core, (edges.shape[0],))
+            core = self.surfaces[k].core
+            assert core is not None  # a sheet has one
+            core = jnp.broadcast_to(core, (edges.shape[0],))
             part = sheet_velocity(now.vertices, edges + layout.offsets[k], circulation, core, x)
             v = part if v is None else v + part
             start += count
@@ -412,7 +426,7 @@ class ObstacleDeflected(AbstractField):
         return v
 
     # -------------------------------------------------------------------- evaluation
-    def panel_velocity(self, x, t=0.0) -> Array:
+    def panel_velocity(self, x, t: float | Array = 0.0) -> Array:
         """The panels' part (and their images') of the velocity (m/s) at x (..., 3) m."""
         return jnp.stack(self._panel_terms(split(x), t), -1)
 
@@ -650,6 +664,7 @@ def deflected_wind(flow, ground=None, obstacles=None, rigs=None, prebuilt=None,
     elif planes:
         name, plane = planes[0]
         if plane is ground:
+            assert ground is not None
             h = jnp.asarray(ground.height)
             zero = jnp.zeros_like(h)
             point, normal = jnp.stack([zero, zero, h]), jnp.array([0.0, 0.0, 1.0], h.dtype)

@@ -118,7 +118,9 @@ class Flow(AbstractField):
         """
         from .deflection import deflected_wind
 
-        return deflected_wind(self, ground, obstacles, rigs)
+        wind = deflected_wind(self, ground, obstacles, rigs)
+        assert wind is not None  # built
+        return wind
 
     def speed_bound(self) -> float:
         """An upper bound of |v| over all space and keyframes, m/s (concrete values only)."""

@@ -591,7 +591,7 @@ class CircleDeflected(AbstractField):
         p, q, r2 = p * scale, q * scale, r2 * scale * scale
         k = a2 / r2  # the inverse point of (p, q): k (p, q)
         xi = tuple(o[i] + k * p * e1[i] + k * q * e2[i] + s * e[i] for i in range(3))
-        w = self.base.velocity_components(xi, t)
+        w = self.base.velocity_components((xi[0], xi[1], xi[2]), t)
         ui = w[0] * e1[0] + w[1] * e1[1] + w[2] * e1[2]
         vi = w[0] * e2[0] + w[1] * e2[1] + w[2] * e2[2]
         # -(a^2 / z^2) (ui + i vi), z = p + i q: a^2 / z^2 = a^2 conj(z)^2 / r^4

@@ -178,6 +178,16 @@ class AbstractField(eqx.Module):
         """Fluid velocity in m/s at positions ``x`` (shape (..., 3), m) and time ``t`` (s)."""
         return jnp.stack(self.velocity_components(split(x), t), axis=-1)
 
+    def speed_bound(self) -> float:
+        """An upper bound (or, where said, an estimate) of |v| over space and time, m/s
+        (concrete values only): what the stability check reads."""
+        raise NotImplementedError(f"{type(self).__name__} gives no speed bound")
+
+    def gradient_bound(self) -> float:
+        """An upper bound (or, where said, an estimate) of |grad v|, 1/s (concrete values
+        only)."""
+        raise NotImplementedError(f"{type(self).__name__} gives no gradient bound")
+
 
 class AbstractPrimitive(AbstractField):
     """A group of flow primitives of one kind: a velocity field, called as ``group(x, t)``."""

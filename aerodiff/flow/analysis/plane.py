@@ -12,7 +12,13 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ...tracks import evaluate
 from ..field import Flow
-from ..primitives import AbstractLinePrimitive, AbstractPrimitive, PointDoublet, PointSource
+from ..primitives import (
+    AbstractField,
+    AbstractLinePrimitive,
+    AbstractPrimitive,
+    PointDoublet,
+    PointSource,
+)
 
 PLANES = {"xy": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)), "xz": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
           "yz": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0))}
@@ -178,7 +184,7 @@ def default_extent(points: list[PrimitivePoint], frame: PlaneFrame) -> Extent:
     return (float(lo[0] - pad), float(hi[0] + pad), float(lo[1] - pad), float(hi[1] + pad))
 
 
-def plane_velocity(flow: Flow, base: Float[ArrayLike, " 3"], e1: Float[ArrayLike, " 3"],
+def plane_velocity(flow: AbstractField, base: Float[ArrayLike, " 3"], e1: Float[ArrayLike, " 3"],
                    e2: Float[ArrayLike, " 3"], uv: Float[ArrayLike, "... 2"],
                    t) -> tuple[Float[Array, "... 2"], Float[Array, "..."]]:
     """The in-plane velocity (v . e1, v . e2) (..., 2) in m/s at plane points ``uv`` (..., 2),
@@ -188,5 +194,5 @@ def plane_velocity(flow: Flow, base: Float[ArrayLike, " 3"], e1: Float[ArrayLike
     lead = (1,) * (uv.ndim - 1)
     x = (jnp.reshape(jnp.asarray(base), lead + (3,)) + uv[..., :1] * jnp.reshape(e1, lead + (3,))
          + uv[..., 1:] * jnp.reshape(e2, lead + (3,)))
-    v = flow.velocity(x, t)
+    v = flow(x, t)
     return jnp.stack([v @ e1, v @ e2], -1), jnp.linalg.norm(v, axis=-1)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..field import Flow
+from ..primitives import AbstractField
 from .flow_slice import FlowSlice
 from .plane import Extent, inside, plane_velocity
 
@@ -121,8 +121,8 @@ def seed_grid(extent: Extent, spacing: float) -> np.ndarray:
     return np.stack([uu.ravel(), ww.ravel()], -1)
 
 
-def trace_streaks(flow: Flow, base: Array, e1: Array, e2: Array, seeds: Float[Array, "S 2"],
-                  extent: Float[Array, " 4"], ds, steps: int,
+def trace_streaks(flow: AbstractField, base: Array, e1: Array, e2: Array,
+                  seeds: Float[Array, "S 2"], extent: Float[Array, " 4"], ds, steps: int,
                   t=0.0) -> tuple[Float[Array, "S N 2"], Float[Array, "S N"]]:
     """Streaks through ``seeds`` (S, 2): ``steps`` midpoint-rule steps of arc length ``ds``
     (m) along the normalised in-plane velocity, each way (JAX, traceable; fixed shapes).
