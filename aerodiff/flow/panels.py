@@ -393,6 +393,12 @@ def _panel_velocity(vertices: Array, faces: tuple[tuple[int, int, int], ...], si
         logs, omega = _kernels(g, xb)
         return (logs[0] @ sm[0] + logs[1] @ sm[1] + logs[2] @ sm[2] + omega @ sn) * INV_4PI
 
+    return _in_blocks(block, x)
+
+
+def _in_blocks(block, x: Array) -> Array:
+    """``block`` (points (B, 3) -> (B, 3)) over x (P, 3) in blocks of POINT_BLOCK points,
+    which bounds the (points x elements) intermediates."""
     count = x.shape[0]
     if count <= POINT_BLOCK:
         return block(x)
@@ -613,10 +619,4 @@ def sheet_velocity(vertices: Array, edges: np.ndarray, circulation: Array, core:
         u, v, w = _segment_kernels(a, b, xb, core)
         return jnp.stack([u @ circulation, v @ circulation, w @ circulation], -1)
 
-    count = x.shape[0]
-    if count <= POINT_BLOCK:
-        return block(x)
-    n_blocks = -(-count // POINT_BLOCK)
-    pad = n_blocks * POINT_BLOCK - count
-    xp = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad, 3))]) if pad else x
-    return jax.lax.map(block, xp.reshape(n_blocks, POINT_BLOCK, 3)).reshape(-1, 3)[:count]
+    return _in_blocks(block, x)
