@@ -288,12 +288,13 @@ def _concrete(owner: str, values) -> None:
                          "panels are counted from them (make the obstacle outside jit)")
 
 
-# a doublet sheet's vortex filaments have a core of this many of its median edges (or half
-# the wall's thickness, if more): beside a lattice of thin filaments |v . n| on the sheet
-# between its collocation points was 24% of the free stream (median; p95 126%) on the
-# cyclone bin's wall, 1.0% (6.5%) with this core, the sink's flux through the mouth 0.99
-# and 1.01 (benchmarks/README.md, "Wind around obstacles")
-SHEET_CORE_EDGES = 0.75
+# a doublet sheet's vortex filaments have a compact core (flow/panels.py, _segment_kernels)
+# of this many of its median edges (or half the wall's thickness, if more): beside a lattice
+# of thin filaments |v . n| on the sheet between its collocation points was 24% of the free
+# stream (median; p95 126%) on the cyclone bin's wall, 1.0% (5.4%) with this core, the
+# sink's flux through the mouth 0.99 and 1.02 (benchmarks/README.md, "Wind around
+# obstacles"); beyond the core the field is exactly the filaments' (irrotational)
+SHEET_CORE_EDGES = 2.0
 
 
 def _sheet_core(vertices, faces: np.ndarray, thickness) -> Array:

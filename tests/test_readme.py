@@ -67,7 +67,7 @@ def test_readme_examples_run_and_do_what_the_text_says(tmp_path, monkeypatch):
     z = np.asarray(ns["chased"]["leaves"].positions)[:, -1, 2]
     assert np.all(z[ns["chased"].times <= 1.0] == z[0])  # the last waits until 1 s
     # wind around obstacles: "draws air in through the wall at 3.6 m/s; around the bin none
-    # comes through it ... 24 m/s down instead of 7"
+    # comes through it ... 27 m/s down instead of 7"
     free, walled = (np.asarray(f(ns["points"])) for f in (ns["sink"], ns["walled"].wind))
     assert free[0, 0] < -3.0 and walled[0, 0] > 0.0
     assert walled[1, 2] < 3.0 * free[1, 2] < 0.0

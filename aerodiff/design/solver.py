@@ -36,7 +36,7 @@ from .program import (
     with_bodies,
 )
 from .shadow import DEFAULT_SHADOW_RATE
-from .targets import AbstractTarget, Avoid, fair_capture, report
+from .targets import AbstractTarget, Avoid, Capture, fair_capture, report
 
 
 def solve(
@@ -174,7 +174,8 @@ def _polish(steps: Steps, opt, targets: list[AbstractTarget], free: FreeParamete
     better of the two stages' best designs, ranked by the goals' bodies met (the stages'
     losses are of different residuals), is the solve's."""
     n = _polishing(targets, goals.indices)
-    fair = [fair_capture(t) if getattr(t, "polish_steps", 0) else t for t in targets]
+    fair = [fair_capture(t) if isinstance(t, Capture) and getattr(t, "polish_steps", 0)
+            else t for t in targets]
     if verbose:
         names = ", ".join(goals.names[i] for i, t in enumerate(targets)
                           if getattr(t, "polish_steps", 0))

@@ -568,21 +568,29 @@ SHEET_CORE = 0.1
 
 def _segment_kernels(a: Array, b: Array, x: Array, core: Array) -> tuple[Array, Array, Array]:
     """Velocity components (P, E) at points x (P, 3) of straight vortex segments a -> b
-    (E, 3 each) of unit circulation (Biot-Savart), with a core of radius ``core`` (E,) m
-    (Rankine-like: finite on the filament, exact beyond a few cores)."""
+    (E, 3 each) of unit circulation (Biot-Savart), with a compact core of radius ``core``
+    (E,) m: within the distance ``core`` of the segment's line, h, the field is scaled by
+    1 - (1 - h^2 / core^2)^3 (finite on the filament, twice differentiable at the core's
+    edge), and beyond it exact, so irrotational there. (A Lamb-Oseen core cost 4x the
+    segment; an algebraic one, h^2 / (h^2 + core^2), left 1% of vorticity eleven cores
+    away.)"""
     d = [x[:, i:i + 1] - a[None, :, i] for i in range(3)]  # r1 = x - a
     e = [x[:, i:i + 1] - b[None, :, i] for i in range(3)]  # r2 = x - b
     r0 = [b[None, :, i] - a[None, :, i] for i in range(3)]
     cx = d[1] * e[2] - d[2] * e[1]
     cy = d[2] * e[0] - d[0] * e[2]
     cz = d[0] * e[1] - d[1] * e[0]
-    l2 = r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]
-    c2 = cx * cx + cy * cy + cz * cz + (core * core)[None, :] * l2
+    c2 = cx * cx + cy * cy + cz * cz  # |r1 x r2|^2 = h^2 l^2
+    width2 = core * core * jnp.sum((b - a) ** 2, -1)  # (E,): c2 at h = core
+    # t = min(h^2 / core^2, 1); inside, (1 - (1 - t)^3) / c2 = (3 - 3 t + t^2) / width2,
+    # outside 1 / c2: one expression, (3 - 3 t + t^2) / max(c2, width2), no 0 / 0
+    t = jnp.minimum(c2, width2[None, :]) * (1.0 / width2)[None, :]
+    scale = (3.0 + t * (t - 3.0)) / jnp.maximum(c2, width2[None, :])
     r1 = jnp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + 1e-30)
     r2 = jnp.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + 1e-30)
     dot = (r0[0] * (d[0] / r1 - e[0] / r2) + r0[1] * (d[1] / r1 - e[1] / r2)
            + r0[2] * (d[2] / r1 - e[2] / r2))
-    f = INV_4PI * dot / c2
+    f = INV_4PI * dot * scale
     return f * cx, f * cy, f * cz
 
 

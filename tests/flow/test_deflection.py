@@ -200,6 +200,16 @@ def test_gradients_in_the_obstacles_and_the_flow_match_central_differences(x64):
         e = jnp.zeros_like(p).at[i].set(eps)
         fd = (speed(p + e) - speed(p - e)) / (2 * eps)
         assert float(grad[i]) == pytest.approx(float(fd), rel=1e-5, abs=1e-8)
+    # off the surfaces (beyond the sheet's Lamb-Oseen cores) a potential flow: divergence-
+    # and curl-free
+    wind = ad.Flow(wind=ad.Uniform([2.0, 0.6, 0.0]))
+    for obstacles, far in (({"ball": ball}, x), ({"plate": plate}, jnp.array([[4.0, 1.0, 2.0]]))):
+        field = wind.deflected(obstacles)
+        jac = np.asarray(jax.jit(jax.vmap(jax.jacfwd(lambda y, f=field: f(y[None])[0])))(far))
+        scale = float(np.max(np.abs(jac)))
+        assert np.max(np.abs(np.trace(jac, axis1=1, axis2=2))) < 1e-9 * scale
+        curl = np.max(np.abs(jac - np.swapaxes(jac, 1, 2)))
+        assert curl < 1e-9 * scale, (list(obstacles), curl / scale)
 
 
 def test_scene_files_keep_deflect_and_panel_size_and_streamlines_draw_the_scenes_wind():
