@@ -57,6 +57,7 @@ from .panels import (
     INV_4PI,
     _check_geometry,
     _geometry,
+    _has_tracks,
     _kernels,
     _panel_velocity,
     _segment_kernels,
@@ -75,11 +76,6 @@ STANDOFF = 0.25
 MARGIN = 2.0
 # an unsteady scene's estimates are sampled at this many times over its keyframes
 ESTIMATE_TIMES = 8
-
-
-def _has_tracks(tree) -> bool:
-    return any(isinstance(leaf, Track)
-               for leaf in jax.tree.leaves(tree, is_leaf=lambda leaf: isinstance(leaf, Track)))
 
 
 def _moves(obstacle) -> bool:
