@@ -571,9 +571,9 @@ def _segment_kernels(a: Array, b: Array, x: Array, core: Array) -> tuple[Array, 
     (E, 3 each) of unit circulation (Biot-Savart), with a compact core of radius ``core``
     (E,) m: within the distance ``core`` of the segment's line, h, the field is scaled by
     1 - (1 - h^2 / core^2)^3 (finite on the filament, twice differentiable at the core's
-    edge), and beyond it exact, so irrotational there. (A Lamb-Oseen core cost 4x the
-    segment; an algebraic one, h^2 / (h^2 + core^2), left 1% of vorticity eleven cores
-    away.)"""
+    edge), and beyond it exact, so irrotational there. It costs about 14 point sources a
+    segment, a Lamb-Oseen core 20, an algebraic one, h^2 / (h^2 + core^2), 4.6, but that
+    one left 1% of vorticity eleven cores away."""
     d = [x[:, i:i + 1] - a[None, :, i] for i in range(3)]  # r1 = x - a
     e = [x[:, i:i + 1] - b[None, :, i] for i in range(3)]  # r2 = x - b
     r0 = [b[None, :, i] - a[None, :, i] for i in range(3)]
