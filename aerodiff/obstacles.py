@@ -288,7 +288,7 @@ def _concrete(owner: str, values) -> None:
                          "panels are counted from them (make the obstacle outside jit)")
 
 
-# a doublet sheet's vortex filaments have a compact core (flow/panels.py, _segment_kernels)
+# a doublet sheet's vortex filaments have a compact core (flow/panels.py, segment_kernels)
 # of this many of its median edges (or half the wall's thickness, if more): beside a lattice
 # of thin filaments |v . n| on the sheet between its collocation points was 24% of the free
 # stream (median; p95 126%) on the cyclone bin's wall, 1.0% (5.4%) with this core, the
@@ -605,24 +605,9 @@ class Bin(AbstractObstacle):
             size = self.panel_size or (2.0 * np.pi if round_ else 8.0) * outer / 16
             around = _pieces(2.0 * np.pi * outer, size, 8) if round_ else \
                 _pieces(2.0 * outer, size, 1)  # per side
-            wall = float(self.height)
-            self.panel_counts = (around, _pieces(outer, size), _pieces(wall, size),
-                                 _pieces(float(self.thickness), size),
-                                 _pieces(wall - float(self.floor), size),
-                                 _pieces(float(self.radius), size))
-
-    def surface(self):
-        """Panels on the bin's whole surface: under the floor, up the outside, over the
-        rim, down the inside and across the floor (a square bin's plan is a square)."""
-        from .flow.panels import lathe_surface, round_ring, square_ring
-
-        around, *pieces = self.panel_counts
-        outer = self.radius + self.thickness
-        zero = jnp.zeros_like(self.radius)
-        profile = [(zero, zero), (outer, zero), (outer, self.height),
-                   (self.radius, self.height), (self.radius, self.floor), (zero, self.floor)]
-        ring = round_ring(around) if self.shape == "round" else square_ring(around)
-        return lathe_surface(profile, tuple(pieces), ring)
+            # (round, across the floor, up the wall)
+            self.panel_counts = (around, _pieces(outer, size),
+                                 _pieces(float(self.height - self.floor), size))
 
     def panel_surface(self):
         """A doublet sheet on the wall's and the floor's mid-surfaces, open at the mouth:
@@ -631,13 +616,12 @@ class Bin(AbstractObstacle):
         from .flow.deflection import PanelSurface
         from .flow.panels import lathe_surface, round_ring, square_ring
 
-        around, bottom, _, _, wall, floor = self.panel_counts
+        around, across, up = self.panel_counts
         middle = self.radius + 0.5 * self.thickness
         zero = jnp.zeros_like(self.radius)
         profile = [(zero, 0.5 * self.floor), (middle, 0.5 * self.floor), (middle, self.height)]
         ring = round_ring(around) if self.shape == "round" else square_ring(around)
-        vertices, faces = lathe_surface(profile, (max(bottom, floor), wall), ring,
-                                        closed=False)
+        vertices, faces = lathe_surface(profile, (across, up), ring, closed=False)
         return PanelSurface("sheet", vertices, faces,
                             core=_sheet_core(vertices, faces, self.thickness))
 
@@ -931,11 +915,11 @@ class MeshObstacle(AbstractObstacle):
         self.contact = _contact("MeshObstacle", contact)
         self.deflect = _deflect("MeshObstacle", deflect)
         if deflect and closed:
-            from .flow.panels import _check_geometry, check_mesh
+            from .flow.panels import check_geometry, check_mesh
 
             check_mesh(f, n_vertices, "MeshObstacle")
             if is_concrete(self.vertices):
-                _check_geometry("MeshObstacle", np.asarray(self.vertices), f)
+                check_geometry("MeshObstacle", np.asarray(self.vertices), f)
         self.grid = None
         if not closed and len(self.faces) >= GRID_MIN_FACES and \
                 is_concrete((self.vertices, self.thickness, self.contact.softness)):
@@ -1134,10 +1118,6 @@ class CarriedObstacle(AbstractObstacle):
     @property
     def deflects(self) -> bool:
         return self.obstacle.deflects
-
-    def surface(self):
-        """The carried obstacle's panel surface, in its own frame."""
-        return self.obstacle.surface()
 
     def panel_surface(self):
         """The carried obstacle's panels, in its own frame."""

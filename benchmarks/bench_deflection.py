@@ -202,8 +202,8 @@ def cost(quick: bool) -> dict:
     import jax.numpy as jnp
 
     import aerodiff as ad
-    from aerodiff.flow.deflection import _point_velocity
-    from aerodiff.flow.panels import _panel_velocity, sheet_velocity
+    from aerodiff.flow.deflection import point_sources_velocity
+    from aerodiff.flow.panels import panels_velocity, sheet_velocity
 
     rng = np.random.default_rng(3)
     p = 4096
@@ -217,8 +217,8 @@ def cost(quick: bool) -> dict:
     v = jnp.asarray(v, jnp.float32)
     faces = tuple(map(tuple, f.tolist()))
     sigma = jnp.ones(len(faces), jnp.float32)
-    panels = _time(lambda: _panel_velocity(v, faces, sigma, x).block_until_ready())
-    points = _time(lambda: _point_velocity(v, jnp.ones(v.shape[0], jnp.float32),
+    panels = _time(lambda: panels_velocity(v, faces, sigma, x).block_until_ready())
+    points = _time(lambda: point_sources_velocity(v, jnp.ones(v.shape[0], jnp.float32),
                                            x).block_until_ready())
     edges, _ = sheet_edges(f)
     gamma = jnp.ones(edges.shape[0], jnp.float32)

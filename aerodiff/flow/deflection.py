@@ -55,13 +55,13 @@ from .._checks import is_concrete
 from ..tracks import Track, param_keyframe_values
 from .panels import (
     INV_4PI,
-    _check_geometry,
-    _geometry,
-    _has_tracks,
-    _kernels,
-    _panel_velocity,
-    _segment_kernels,
+    check_geometry,
     check_mesh,
+    face_geometry,
+    face_kernels,
+    has_tracks,
+    panels_velocity,
+    segment_kernels,
     sheet_edges,
     sheet_velocity,
 )
@@ -162,7 +162,7 @@ def surface_of(name: str, obstacle, mirror=None) -> Surface:
             on = np.all(np.abs(height[faces]) <= ON_PLANE * size, axis=1)
             faces = faces[~on]
     elif is_concrete(vertices) and mirror is None and spec.kind == "source":
-        _check_geometry(f"obstacles.{name}", np.asarray(vertices), faces)
+        check_geometry(f"obstacles.{name}", np.asarray(vertices), faces)
     return Surface(name, spec.kind, obstacle, vertices,
                    tuple((int(i), int(j), int(k)) for i, j, k in faces), spec.core,
                    spec.normals, spec.depth)
@@ -273,7 +273,7 @@ class ObstacleDeflected(AbstractField):
     @property
     def steady(self) -> bool:
         """Whether the strengths are the same at every time (solved once)."""
-        return not self.moving and not _has_tracks(self.base)
+        return not self.moving and not has_tracks(self.base)
 
     def panel_count(self) -> int:
         """The number of unknowns: a source panel per face, a point source per vertex of a
@@ -294,7 +294,7 @@ class ObstacleDeflected(AbstractField):
         vertices = self._world(t)
         points, normals, sources = [], [], []
         if layout.source:
-            g = _geometry(vertices, np.concatenate([self._faces(k) for k in layout.source]))
+            g = face_geometry(vertices, np.concatenate([self._faces(k) for k in layout.source]))
             points.append(g.centroids)
             normals.append(g.normals)
         for k in layout.points:
@@ -306,7 +306,7 @@ class ObstacleDeflected(AbstractField):
             assert surface.depth is not None  # a "points" surface has one
             sources.append(world - jnp.broadcast_to(surface.depth, world.shape[:1])[:, None] * n)
         for k in layout.sheets:
-            g = _geometry(vertices, self._faces(k))
+            g = face_geometry(vertices, self._faces(k))
             points.append(g.centroids)
             normals.append(g.normals)
         return _Now(vertices, jnp.concatenate(points), jnp.concatenate(normals),
@@ -326,8 +326,8 @@ class ObstacleDeflected(AbstractField):
         layout, columns = self._layout, []
         if layout.source:
             faces = np.concatenate([self._faces(k) for k in layout.source])
-            g = _geometry(now.vertices, faces)
-            logs, omega = _kernels(g, x)
+            g = face_geometry(now.vertices, faces)
+            logs, omega = face_kernels(g, x)
             if own:
                 f = faces.shape[0]
                 omega = omega.at[np.arange(f), np.arange(f)].set(2.0 * math.pi)
@@ -344,7 +344,7 @@ class ObstacleDeflected(AbstractField):
             core = self.surfaces[k].core
             assert core is not None  # a sheet has one
             core = jnp.broadcast_to(core, (edges.shape[0],))
-            u, v, w = _segment_kernels(a, b, x, core)
+            u, v, w = segment_kernels(a, b, x, core)
             along = normals[:, :1] * u + normals[:, 1:2] * v + normals[:, 2:] * w  # (P, E)
             columns.append(along @ jnp.asarray(incidence, along.dtype))
         return jnp.concatenate(columns, axis=1)
@@ -400,13 +400,13 @@ class ObstacleDeflected(AbstractField):
         if layout.source:
             faces = np.concatenate([self._faces(k) for k in layout.source])
             count = faces.shape[0]
-            v = _panel_velocity(now.vertices, tuple(map(tuple, faces.tolist())),
+            v = panels_velocity(now.vertices, tuple(map(tuple, faces.tolist())),
                                 strengths[:count], x)
             start = count
         if layout.points:
             assert now.sources is not None
             count = now.sources.shape[0]
-            part = _point_velocity(now.sources, strengths[start:start + count], x)
+            part = point_sources_velocity(now.sources, strengths[start:start + count], x)
             v = part if v is None else v + part
             start += count
         for k in layout.sheets:
@@ -476,14 +476,11 @@ class ObstacleDeflected(AbstractField):
 
     def speed_bound(self) -> float:
         """The base wind's speed bound plus the panels' estimate (m/s; concrete values)."""
-        return float(self.base.speed_bound() + self._estimated()[0])
+        return float(self.base.speed_bound() + self._panel_estimates()[0])
 
     def gradient_bound(self) -> float:
         """The base wind's gradient bound plus the panels' estimate at a standoff (1/s)."""
-        return float(self.base.gradient_bound() + self._estimated()[1])
-
-    def _estimated(self) -> tuple[float, float]:
-        return self._panel_estimates()
+        return float(self.base.gradient_bound() + self._panel_estimates()[1])
 
 
 def _point_kernels(sources: Array, x: Array) -> tuple[Array, Array, Array]:
@@ -496,7 +493,7 @@ def _point_kernels(sources: Array, x: Array) -> tuple[Array, Array, Array]:
 
 
 @eqx.filter_jit
-def _point_velocity(sources: Array, strengths: Array, x: Array) -> Array:
+def point_sources_velocity(sources: Array, strengths: Array, x: Array) -> Array:
     """The velocity (P, 3) at points x (P, 3) of point sources (Q, 3) of ``strengths``
     (Q,) m^3/s."""
     u, v, w = _point_kernels(sources, x)
@@ -535,7 +532,7 @@ def _estimate_at(field: ObstacleDeflected, t: Array) -> tuple[Array, Array]:
     """The panels' largest speed and Jacobian norm sampled STANDOFF panel sizes off the
     surface at time t (see ``_panel_estimates``)."""
     field = field.at(t)
-    g = _geometry(field._world(t), field.faces)  # samples beside every surface's faces
+    g = face_geometry(field._world(t), field.faces)  # samples beside every surface's faces
     size = jnp.sqrt(jnp.median(g.area2))
     corners = g.corners
     samples = [g.centroids] + [corners[:, k] for k in range(3)]

@@ -105,7 +105,7 @@ def check_mesh(faces, n_vertices: int, name: str = "PanelDeflected") -> np.ndarr
     return f
 
 
-def _check_geometry(name: str, vertices: np.ndarray, faces: np.ndarray) -> None:
+def check_geometry(name: str, vertices: np.ndarray, faces: np.ndarray) -> None:
     """Degenerate triangles and inward winding (concrete vertices only)."""
     v = vertices.astype(np.float64)
     p = v[faces]
@@ -124,7 +124,7 @@ def _check_geometry(name: str, vertices: np.ndarray, faces: np.ndarray) -> None:
                          "seen from outside (reverse them all)")
 
 
-class _Geometry(eqx.Module):
+class FaceGeometry(eqx.Module):
     """Per-face and per-edge quantities from the vertices (differentiable)."""
 
     corners: Array  # (F, 3, 3) corner positions
@@ -138,7 +138,9 @@ class _Geometry(eqx.Module):
         return jnp.mean(self.corners, axis=1)
 
 
-def _geometry(vertices: Array, faces: np.ndarray) -> _Geometry:
+def face_geometry(vertices: Array, faces: np.ndarray) -> FaceGeometry:
+    """Corners, unit normals, doubled areas and in-plane edge normals of the triangles
+    ``faces`` (F, 3) of ``vertices`` (V, 3) (differentiable in the vertices)."""
     p = vertices[faces]
     big_n = jnp.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     area2 = jnp.sqrt(jnp.sum(big_n * big_n, -1))
@@ -146,7 +148,7 @@ def _geometry(vertices: Array, faces: np.ndarray) -> _Geometry:
     d = jnp.roll(p, -1, axis=1) - p  # edge k: corner k -> k + 1
     side2 = jnp.sum(d * d, -1)
     m = jnp.cross(d, jnp.broadcast_to(n[:, None, :], d.shape)) / jnp.sqrt(side2)[..., None]
-    return _Geometry(p, n, area2, m, side2)
+    return FaceGeometry(p, n, area2, m, side2)
 
 
 # atan(a) / a on [0, 1] as a polynomial in a^2 (a least-squares fit, |error| < 2e-10):
@@ -182,7 +184,7 @@ def _arctan2_jvp(primals, tangents):
     return _arctan2(y, x), (x * dy - y * dx) / jnp.where(rho2 > 0, rho2, 1.0)
 
 
-def _kernels(g: _Geometry, x: Array) -> tuple[tuple[Array, Array, Array], Array]:
+def face_kernels(g: FaceGeometry, x: Array) -> tuple[tuple[Array, Array, Array], Array]:
     """Edge integrals L_k (P, F), one per edge k of each face (corner k to k + 1), and
     solid angles Omega (P, F) at points x (P, 3).
 
@@ -242,15 +244,16 @@ def _factorised(vertices: Array, faces: tuple[tuple[int, int, int], ...]):
 
 
 def _matrix(vertices: Array, faces: np.ndarray) -> Array:
-    g = _geometry(vertices, faces)
-    logs, omega = _kernels(g, g.centroids)
+    g = face_geometry(vertices, faces)
+    logs, omega = face_kernels(g, g.centroids)
     omega = jnp.where(np.eye(faces.shape[0], dtype=bool), 2.0 * math.pi, omega)
     n = g.normals
     edge_part = sum((n @ g.edge_normals[:, k].T) * logs[k] for k in range(3))  # n_i . m_jk
     return (edge_part + (n @ n.T) * omega) * INV_4PI
 
 
-def _has_tracks(tree) -> bool:
+def has_tracks(tree) -> bool:
+    """Whether any leaf of ``tree`` is a Track (a field whose values change in time)."""
     return any(isinstance(leaf, Track)
                for leaf in jax.tree.leaves(tree, is_leaf=lambda leaf: isinstance(leaf, Track)))
 
@@ -298,13 +301,13 @@ class PanelDeflected(AbstractField):
         v = as_float_array("PanelDeflected.vertices", vertices, ("V", 3))
         f = check_mesh(faces, v.shape[0])
         if is_concrete(v):
-            _check_geometry("PanelDeflected", np.asarray(v), f)
+            check_geometry("PanelDeflected", np.asarray(v), f)
         self.flow = flow
         self.vertices = v
         self.faces = _as_tuple(f)
         self.matrix, self.lu = _factorised(v, self.faces)
         self.strengths = None
-        if not _has_tracks(flow):
+        if not has_tracks(flow):
             self.strengths = self.solve(0.0)
 
     def rebuilt(self) -> PanelDeflected:
@@ -348,7 +351,7 @@ class PanelDeflected(AbstractField):
         shape = jnp.shape(X[0])
         dtype = jnp.result_type(X[0], self.vertices)
         x = jnp.stack([jnp.broadcast_to(c, shape).astype(dtype).reshape(-1) for c in X], -1)
-        v = _panel_velocity(self.vertices, self.faces, self.panel_strengths(t), x)
+        v = panels_velocity(self.vertices, self.faces, self.panel_strengths(t), x)
         return v[:, 0].reshape(shape), v[:, 1].reshape(shape), v[:, 2].reshape(shape)
 
     def velocity_terms(self, X: Components, t) -> Components:
@@ -366,7 +369,7 @@ class PanelDeflected(AbstractField):
 @eqx.filter_jit
 def _collocation(vertices: Array, faces: tuple[tuple[int, int, int], ...]
                  ) -> tuple[Array, Array]:
-    g = _geometry(vertices, np.asarray(faces, np.int64))
+    g = face_geometry(vertices, np.asarray(faces, np.int64))
     return g.centroids, g.normals
 
 
@@ -381,16 +384,16 @@ def _solve(field: PanelDeflected, t) -> Array:
 
 
 @eqx.filter_jit
-def _panel_velocity(vertices: Array, faces: tuple[tuple[int, int, int], ...], sigma: Array,
+def panels_velocity(vertices: Array, faces: tuple[tuple[int, int, int], ...], sigma: Array,
                     x: Array) -> Array:
     """The panels' velocity (P, 3) at points x (P, 3) for densities sigma (F,), in blocks of
     POINT_BLOCK points (compiled once per mesh and number of points, whatever the flow)."""
-    g = _geometry(vertices, np.asarray(faces, np.int64))
+    g = face_geometry(vertices, np.asarray(faces, np.int64))
     sm = [sigma[:, None] * g.edge_normals[:, k] for k in range(3)]
     sn = sigma[:, None] * g.normals
 
     def block(xb):
-        logs, omega = _kernels(g, xb)
+        logs, omega = face_kernels(g, xb)
         return (logs[0] @ sm[0] + logs[1] @ sm[1] + logs[2] @ sm[2] + omega @ sn) * INV_4PI
 
     return _in_blocks(block, x)
@@ -566,7 +569,7 @@ def square_ring(per_side: int) -> np.ndarray:
 SHEET_CORE = 0.1
 
 
-def _segment_kernels(a: Array, b: Array, x: Array, core: Array) -> tuple[Array, Array, Array]:
+def segment_kernels(a: Array, b: Array, x: Array, core: Array) -> tuple[Array, Array, Array]:
     """Velocity components (P, E) at points x (P, 3) of straight vortex segments a -> b
     (E, 3 each) of unit circulation (Biot-Savart), with a compact core of radius ``core``
     (E,) m: within the distance ``core`` of the segment's line, h, the field is scaled by
@@ -624,7 +627,7 @@ def sheet_velocity(vertices: Array, edges: np.ndarray, circulation: Array, core:
     a, b = vertices[edges[:, 0]], vertices[edges[:, 1]]
 
     def block(xb):
-        u, v, w = _segment_kernels(a, b, xb, core)
+        u, v, w = segment_kernels(a, b, xb, core)
         return jnp.stack([u @ circulation, v @ circulation, w @ circulation], -1)
 
     return _in_blocks(block, x)
