@@ -560,11 +560,14 @@ class Bin(AbstractObstacle):
         shape: ``"round"`` (default) or ``"square"``.
         contact: the :class:`Contact`; default ``Contact()``.
         deflect: the wind goes around the bin and in only at its mouth, not through its
-            wall: source panels on its whole surface, inside and out
+            wall: a doublet sheet on the wall's and the floor's mid-surfaces
             (``aerodiff.flow.deflection``).
         panel_size: the panels' size, m; default a 16th of the way round the outside.
 
     The mouth is open: a point above the floor and inside ``radius`` is outside the solid.
+    The solid reaches ``thickness`` below the base (not drawn): a body pressed a little into
+    the ground beside a bin standing on it meets its wall, rather than the gap under a
+    floor that starts exactly at the ground's level.
     """
 
     centre: Float[Array, "3"] | Track
@@ -628,8 +631,10 @@ class Bin(AbstractObstacle):
     def _distance(self, x):
         d = x - _fixed(self.centre)
         outer = self.radius + self.thickness
-        up_wall = jnp.abs(d[2] - 0.5 * self.height) - 0.5 * self.height
-        up_floor = jnp.abs(d[2] - 0.5 * self.floor) - 0.5 * self.floor
+        # z from -thickness (below the base, see the docstring) to the rim and to the floor
+        lo = -self.thickness
+        up_wall = jnp.abs(d[2] - 0.5 * (self.height + lo)) - 0.5 * (self.height - lo)
+        up_floor = jnp.abs(d[2] - 0.5 * (self.floor + lo)) - 0.5 * (self.floor - lo)
         if self.shape == "square":
             # the wall's plan is a square frame, the outer square less the inner one (exact
             # in 2D), extruded over the height; the floor a box

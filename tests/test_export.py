@@ -542,8 +542,9 @@ _distance = eqx.filter_jit(lambda obstacle, points: obstacle.signed_distance(poi
 
 def test_obstacles_are_written_with_their_surfaces_and_keyframed_positions(traj, tmp_path):
     """Each obstacle's surface (every vertex on the solid's surface, a sheet's on its
-    mid-surface) and its position at every frame (a Track's, interpolated by hand), in NPZ,
-    CSV, glTF and the manifest, turned y-up."""
+    mid-surface, a bin's base over the solid it reaches under it) and its position at every
+    frame (a Track's, interpolated by hand), in NPZ, CSV, glTF and the manifest, turned
+    y-up."""
     obstacles = _obstacles()
     formats = ("npz", "csv", "gltf") if _has_pygltflib() else ("npz", "csv")
     written = ex.export(traj, tmp_path, fps=25, groups=["dust"], formats=formats,
@@ -563,7 +564,15 @@ def test_obstacles_are_written_with_their_surfaces_and_keyframed_positions(traj,
         at = np.asarray(z[f"{name}.positions"][0]) @ C  # back to z-up
         mesh, tris = np.asarray(z[f"{name}.mesh"]) @ C + at, z[f"{name}.triangles"]
         assert tris.min() == 0 and tris.max() == len(mesh) - 1, name
-        want = -0.02 if name == "slide" else 0.0  # a sheet's mid-surface
+        want = -0.02 if name == "slide" else np.zeros(len(mesh))  # a sheet's mid-surface
+        if isinstance(obstacle, ad.Bin):  # the base is drawn over the solid reaching under it
+            local = mesh - np.asarray(obstacle.centre)
+            outer = float(obstacle.radius + obstacle.thickness)
+            inset = outer - (np.hypot(local[:, 0], local[:, 1]) if obstacle.shape == "round"
+                             else np.abs(local[:, :2]).max(1))
+            want = np.where(np.abs(local[:, 2]) < 1e-6,
+                            -np.minimum(min(float(obstacle.thickness), float(obstacle.floor)),
+                                        inset), 0.0)
         d = np.asarray(_distance(obstacle, np.asarray(mesh, np.float32)))
         np.testing.assert_allclose(d, want, atol=1e-5, err_msg=name)
     with (tmp_path / "obstacles.csv").open() as f:

@@ -84,11 +84,12 @@ def test_bin_distances_inside_outside_in_the_wall_and_at_the_mouth():
            [0.51, 0.0, 0.3],  # in the wall, 0.01 from the inner face
            [0.0, 0.8, 0.3],  # outside, 0.26 from the outer face
            [0.0, 0.0, 0.02],  # in the floor, at its middle
-           [0.0, -0.3, -0.1],  # under the floor
+           [0.0, -0.3, -0.1],  # under the floor, below the solid's reach (0.04 under it)
+           [0.0, -0.3, -0.01],  # just under the base: in the solid, 0.03 from its bottom
            [0.0, 0.0, 0.9],  # above the open mouth: 0.3 to the rim's edge line
            [0.0, 0.52, 0.7],  # above the rim
            [0.4, 0.0, 0.6]]  # in the mouth's plane, 0.1 from the rim's inner edge
-    want = [0.26, 0.2, -0.01, 0.26, -0.02, 0.1, np.hypot(0.5, 0.3), 0.1, 0.1]
+    want = [0.26, 0.2, -0.01, 0.26, -0.02, 0.06, -0.03, np.hypot(0.5, 0.3), 0.1, 0.1]
     np.testing.assert_allclose(_sd(BIN, pts), want, rtol=1e-5, atol=1e-6)
 
 
@@ -98,8 +99,9 @@ def test_a_square_bin_is_a_square_frame_on_a_floor():
            [0.52, 0.0, 0.3],  # in the wall, at its middle
            [0.64, 0.64, 0.3],  # off the outer corner, diagonally
            [0.0, 0.0, 0.9],  # above the mouth: to the nearest point of the rim's inner edge
-           [0.64, 0.0, -0.1]]  # below and beside the floor's edge
-    want = [0.26, -0.02, np.hypot(0.1, 0.1), np.hypot(0.5, 0.3), np.hypot(0.1, 0.1)]
+           [0.64, 0.0, -0.1],  # below and beside the solid's reach under the base
+           [0.6, 0.0, -0.01]]  # beside the wall, just under the base: 0.06 from its face
+    want = [0.26, -0.02, np.hypot(0.1, 0.1), np.hypot(0.5, 0.3), np.hypot(0.1, 0.06), 0.06]
     np.testing.assert_allclose(_sd(square, pts), want, rtol=1e-5, atol=1e-6)
 
 
@@ -396,12 +398,29 @@ def test_nothing_passes_through_a_bin_wall_or_floor_from_either_side(fired):
     side = rho < R_MID
     within = (height > 0.0) & (height < 0.6)
     wall_crossings = np.any((side[1:] != side[:-1]) & within[1:] & within[:-1], axis=0)
-    below = height < 0.02  # the floor's mid-plane
+    below = height < 0.0  # the solid floor's mid-plane (it reaches 0.04 under the base)
     under = rho < 0.5
     floor_crossings = np.any((below[1:] != below[:-1]) & under[1:] & under[:-1], axis=0)
     assert int(np.sum(wall_crossings | floor_crossings)) == 0
     # and they did reach it: most were turned back (a particle's speed along the normal)
     assert np.mean(np.any(_sd(BIN, x.reshape(-1, 3)).reshape(x.shape[:2]) < 0.0, 0)) > 0.9
+
+
+def test_bodies_sliding_on_the_ground_do_not_slip_under_a_bin_standing_on_it():
+    """Pressed by gravity a little into the ground (about g / stiffness), points sliding at
+    3 m/s at a bin standing on the ground meet its wall, below the base too: none ends under
+    its floor or inside it."""
+    angles = np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)
+    x0 = np.stack([0.8 * np.cos(angles), 0.8 * np.sin(angles), 0.0 * angles], -1)
+    v0 = -3.0 * x0 / 0.8
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform([0.0, 0.0, 0.0])),
+                     {"p": ad.Particles(x0, v0, drag=0.0)}, ground=ad.Ground(),
+                     obstacles={"bin": BIN})
+    dt = 0.002
+    traj = ad.simulate(scene, 0.2, dt, substeps=stable_substeps(scene, dt))
+    x = np.asarray(traj["p"].positions, np.float64)
+    assert np.min(x[..., 2]) < 0.0  # they were in the ground
+    assert np.min(np.hypot(x[-1, :, 0], x[-1, :, 1])) > 0.5 + 0.04 - 0.005
 
 
 def test_nothing_passes_through_an_open_meshs_faces_edges_and_corners(fired):
