@@ -43,6 +43,8 @@ class Settings:
         solver: ``"levenberg_marquardt"``, ``"gauss_newton"``, ``"dogleg"``, ``"bfgs"`` or
             ``"nonlinear_cg"``.
         max_steps, rtol, atol, patience: the solver's limits and tolerances.
+        polish: polishing steps after the solver's, with the goal mouths' fair residual
+            (:func:`~aerodiff.solve`'s ``polish``; 0: none).
         regularisation: weight of the pull toward the initial design.
         frame_rate: frames per second seen by the targets.
         jac: ``"auto"``, ``"fwd"`` or ``"bwd"``.
@@ -72,6 +74,7 @@ class Settings:
     shadow_rate: float = DEFAULT_SHADOW_RATE
     checkpoint: str = "nested"
     patience: int = 8
+    polish: int = 0
     ensemble: tuple[int, ...] = ()
     goals: tuple[str, ...] = ()
     goal_fraction: float = 1.0

@@ -73,6 +73,7 @@ def main():
                            max_steps=kw["max_steps"], rtol=kw["rtol"], atol=kw["atol"],
                            regularisation=kw["regularisation"], goals=kw.get("goals"),
                            goal_fraction=kw["goal_fraction"], patience=kw["patience"],
+                           polish=kw["polish"],
                            callback=None, frame_rate=kw["frame_rate"], holdout=None,
                            ensemble=kw.get("ensemble"))
     sim = prog.Simulation(kw["t1"], kw["dt"],

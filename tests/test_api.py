@@ -196,9 +196,10 @@ SIGNATURES = {
         "60.0, checkpoint: 'str' = 'nested', regularisation: 'float' = 0.0, "
         "jac: 'str' = 'auto', gradients: 'str' = 'exact', shadow_rate: 'float' "
         "= 1.0, ensemble: 'Sequence[dict] | None' = None, holdout: 'dict | "
-        "None' = None, patience: 'int' = 8, goals: 'Sequence[int] | None' = "
-        "None, goal_fraction: 'float' = 1.0, verbose: 'bool' = True, callback: "
-        "'Callable[..., Any] | None' = None) -> 'DesignResult'"
+        "None' = None, patience: 'int' = 8, polish: 'int' = 0, goals: "
+        "'Sequence[int] | None' = None, goal_fraction: 'float' = 1.0, verbose: "
+        "'bool' = True, callback: 'Callable[..., Any] | None' = None) -> "
+        "'DesignResult'"
     ),
     'aerodiff.io.load': "(path: 'str | Path') -> 'Problem'",
     'aerodiff.io.loads': "(text: 'str', *, source: 'str' = '<string>') -> 'Problem'",

@@ -25,7 +25,8 @@ def main(argv: list[str] | None = None) -> int:
         from ._solve import solve
 
         return solve(args.scene, out=args.out, max_steps=args.max_steps, quiet=args.quiet,
-                     export=args.export, fps=args.fps, ensemble=args.ensemble)
+                     export=args.export, fps=args.fps, ensemble=args.ensemble,
+                     polish=args.polish)
     if args.list:
         return list_scenes()
     if args.save_toml is not None:

@@ -112,6 +112,11 @@ def _add_solve(commands) -> None:
                               "must hold for tumbling leaves wants one or two")
     solve_parser.add_argument("--max-steps", type=int, default=None, metavar="N",
                               help="solver iterations at most (default: the file's [solve])")
+    solve_parser.add_argument("--polish", type=int, default=None, metavar="N",
+                              help="after the solver's steps, unless every goal was met, up "
+                              "to N more with the goal mouths' fair residual, which gives no "
+                              "credit for a body drawn in through a bin's wall (default: the "
+                              "file's [solve] polish; 0: none)")
     solve_parser.add_argument("--quiet", action="store_true",
                               help="no progress, only the outcome")
     solve_parser.add_argument("--export", type=Path, default=None, metavar="DIR",

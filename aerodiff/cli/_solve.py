@@ -32,7 +32,7 @@ _WARN = warner("solve")
 def solve(scene_file: Path | str, *, out: Path | str | None = None,
           max_steps: int | None = None, quiet: bool = False,
           export: Path | str | None = None, fps: float = 24.0,
-          ensemble: list[int] | None = None) -> int:
+          ensemble: list[int] | None = None, polish: int | None = None) -> int:
     """Solve the design problem of the scene file ``scene_file`` (:mod:`aerodiff.io`).
 
     Writes ``solved.toml`` (the solved scene, loadable), ``report.json`` (targets met before
@@ -42,7 +42,8 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     writes its best design. With ``export`` (a folder), the solved design's trajectory is
     also written there at ``fps`` frames per second (:func:`aerodiff.export.export`; glTF
     only when pygltflib is installed). ``ensemble`` (seeds) replaces the file's ``[solve]
-    ensemble``: the design is solved over the bodies redrawn from each seed too.
+    ensemble``: the design is solved over the bodies redrawn from each seed too. ``polish``
+    (steps) replaces the file's ``[solve] polish`` (:func:`aerodiff.solve`'s ``polish``).
     ``quiet``: no progress lines, only the outcome.
 
     Returns:
@@ -55,6 +56,8 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     tell: Say = (lambda text: None) if quiet else say  # progress; the outcome is always said
     if max_steps is not None and max_steps < 1:
         return _fail(f"--max-steps must be a positive integer, got {max_steps}")
+    if polish is not None and polish < 0:
+        return _fail(f"--polish must be a whole number of steps >= 0, got {polish}")
     if not (math.isfinite(fps) and fps > 0):
         return _fail(f"--fps must be a positive number of frames per second, got {fps:g}")
     tell(f"aerodiff {__version__}: solve {scene_file}")
@@ -66,10 +69,13 @@ def solve(scene_file: Path | str, *, out: Path | str | None = None,
     settings = problem.settings
     if max_steps is not None:
         settings = dataclasses.replace(settings, max_steps=max_steps)
+    if polish is not None:
+        settings = dataclasses.replace(settings, polish=polish)
     _describe_problem(problem, settings, tell)
     tell(BEFORE_SOLVE)
     try:
-        result = problem.solve(max_steps=settings.max_steps, verbose=not quiet)
+        result = problem.solve(max_steps=settings.max_steps, polish=settings.polish,
+                               verbose=not quiet)
     except (ValueError, TypeError, SimulationError) as e:  # e.g. too stiff for dt
         return _fail(f"{scene_file}: {in_scene_file_terms(str(e))}")
     except KeyboardInterrupt:  # before the solver started: there is no design to keep
@@ -94,6 +100,7 @@ _SCENE_FILE_TERMS = (
     (re.compile(r"\(or dt <= ([0-9.e+-]+)\)"), r"(or [solve] dt <= \1)"),
     (re.compile(r",? or pass check_stability=False"), ""),
     (re.compile(r"\bmax_steps ?= ?(\d+)"), r"[solve] max_steps = \1"),
+    (re.compile(r"\bpolish ?= ?(\d+)"), r"[solve] polish = \1"),
     (re.compile(r"gradients='(\w+)'"), r'[solve] gradients = "\1"'),
 )
 

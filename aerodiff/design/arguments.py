@@ -9,10 +9,11 @@ from collections.abc import Sequence
 from typing import Any
 
 from .._checks import positive_number
+from ..geometry import Disk
 from ..scene import Scene
 from .parameters import FreeParameters
 from .shadow import check_shadow_rate
-from .targets import AbstractTarget
+from .targets import AbstractTarget, Capture
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +31,7 @@ class Arguments:
 def check_arguments(scene: Any, targets: Any, free: Any, t1: float, *, jac: Any,
                     gradients: Any, shadow_rate: Any, max_steps: Any, rtol: Any, atol: Any,
                     regularisation: Any, goals: Any, goal_fraction: Any, patience: Any,
-                    callback: Any, frame_rate: Any, holdout: Any,
+                    polish: Any, callback: Any, frame_rate: Any, holdout: Any,
                     ensemble: Any) -> Arguments:
     """Check a solve's arguments (see :func:`~aerodiff.solve`).
 
@@ -50,6 +51,7 @@ def check_arguments(scene: Any, targets: Any, free: Any, t1: float, *, jac: Any,
         raise ValueError(f"solve: goal_fraction must be in (0, 1], got {goal_fraction!r}")
     if not isinstance(patience, int) or isinstance(patience, bool) or patience < 1:
         raise ValueError(f"solve: patience must be a positive integer, got {patience!r}")
+    _check_polish(polish, targets, goal_list)
     if callback is not None and not callable(callback):
         raise TypeError(f"solve: callback must be callable, got {type(callback).__name__}")
     frame_rate = positive_number("solve: frame_rate", frame_rate, "(frames per second)")
@@ -57,6 +59,24 @@ def check_arguments(scene: Any, targets: Any, free: Any, t1: float, *, jac: Any,
         holdout = _check_bodies("holdout", holdout, scene)
     members = [_check_bodies(f"ensemble[{i}]", m, scene) for i, m in enumerate(ensemble or ())]
     return Arguments(targets, goal_list, shadow_rate, frame_rate, holdout, members)
+
+
+def polished_goals(targets: Sequence[AbstractTarget], goals: Sequence[int]) -> list[int]:
+    """The goals that a solve's ``polish`` stage polishes: those that are a
+    :class:`~aerodiff.design.targets.Capture` through a mouth (a Disk region)."""
+    return [i for i in goals if _is_mouth(targets[i])]
+
+
+def _is_mouth(target: AbstractTarget) -> bool:
+    return isinstance(target, Capture) and isinstance(target.region, Disk)
+
+
+def _check_polish(polish: Any, targets: list[AbstractTarget], goals: list[int]) -> None:
+    if not isinstance(polish, int) or isinstance(polish, bool) or polish < 0:
+        raise ValueError(f"solve: polish must be a whole number of steps >= 0, got {polish!r}")
+    if polish and not polished_goals(targets, goals):
+        raise ValueError(f"solve: polish = {polish} polishes a goal Capture through a mouth (a "
+                         "Disk region), and no goal is one")
 
 
 def _check_targets(targets: Sequence[Any], scene: Scene, t1: float) -> list[AbstractTarget]:

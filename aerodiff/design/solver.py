@@ -21,7 +21,7 @@ from .._output import say
 from ..scene import Scene
 from ..sim import Checkpoint, Trajectory
 from . import guardrails
-from .arguments import check_arguments
+from .arguments import check_arguments, polished_goals
 from .loop import Goals, Steps, run_steps
 from .outcome import DesignResult, Outcome, judge, outcome_lines, success, target_name
 from .parameters import FreeParameters
@@ -60,6 +60,7 @@ def solve(
     ensemble: Sequence[dict] | None = None,
     holdout: dict | None = None,
     patience: int = 8,
+    polish: int = 0,
     goals: Sequence[int] | None = None,
     goal_fraction: float = 1.0,
     verbose: bool = True,
@@ -99,11 +100,16 @@ def solve(
         holdout: an optional ``bodies`` dict not optimised on; the result reports how the
             solved design does on it.
         patience: stop as stalled after this many iterations without a better design.
-            A goal made with :func:`~aerodiff.design.targets.polished` (a mouth's Capture)
-            then gets a polishing stage: unless every goal was met, the solve goes on from
-            its best design for up to that many more steps with the mouth's fair residual
-            (:func:`~aerodiff.design.targets.fair_capture`), and returns the better stage's
-            design by the goals (the history's entries of that stage have ``polish``).
+        polish: polishing steps after the solver's (>= 0; default 0, none). Unless every goal
+            was met, the solve goes on from its best design for up to ``polish`` more steps
+            with each goal mouth's fair residual
+            (:func:`~aerodiff.design.targets.fair_capture`: no credit for a body drawn in
+            through the bin's wall that rises inside it to just under the mouth, a barrier
+            in Capture's own residual on the way to designs that catch more), and returns
+            the better stage's design by the goals (the history's entries of that stage
+            have ``polish``). Needs a goal that is a :class:`~aerodiff.design.targets.Capture`
+            through a mouth (a :class:`~aerodiff.Disk` region). The fair residual solves
+            worse from the start, hence a second stage.
         goals: indices into ``targets`` of the targets that say whether a design succeeds
             (None: all). Designs are ranked by the bodies meeting the goals, then by the
             loss; the others only shape the solve (e.g. a bin's wall).
@@ -122,7 +128,7 @@ def solve(
     args = check_arguments(
         scene, targets, free, t1, jac=jac, gradients=gradients, shadow_rate=shadow_rate,
         max_steps=max_steps, rtol=rtol, atol=atol, regularisation=regularisation, goals=goals,
-        goal_fraction=goal_fraction, patience=patience, callback=callback,
+        goal_fraction=goal_fraction, patience=patience, polish=polish, callback=callback,
         frame_rate=frame_rate, holdout=holdout, ensemble=ensemble)
     opt = make_solver(solver, rtol, atol, noisy=gradients == "shadow")
     warned = guardrails.before_solve(scene, args.targets, free, t1)
@@ -134,7 +140,7 @@ def solve(
     # simulator's message
     initial = sim.judged(scene, first=True)
     problem = _Problem(scene, args.targets, free, sim, initial, report(args.targets, initial),
-                       args.goals, goal_fraction, type(opt).__name__, gradients)
+                       args.goals, goal_fraction, type(opt).__name__, gradients, polish)
     residuals = residual_function(args.targets, free, sim, gradients, args.shadow_rate,
                                   regularisation)
     program = step_program(opt, residuals, free, scene, jac)
@@ -144,8 +150,8 @@ def solve(
         say(_opening_line(problem, program, ranked, max_steps))
     steps = run_steps(program, scene, free, ranked, max_steps=max_steps, patience=patience,
                       verbose=verbose, callback=callback)
-    if _polishing(args.targets, args.goals) and steps.outcome in _POLISHED_AFTER:
-        steps = _polish(steps, opt, args.targets, free, sim, scene, ranked, jac=jac,
+    if polish and steps.outcome in _POLISHED_AFTER:
+        steps = _polish(steps, opt, args.targets, free, sim, scene, ranked, polish, jac=jac,
                         gradients=gradients, shadow_rate=args.shadow_rate,
                         regularisation=regularisation, verbose=verbose, callback=callback)
     result = _result(problem, program, steps, args.holdout, args.ensemble, warned)
@@ -159,26 +165,19 @@ _POLISHED_AFTER = (Outcome.max_steps, Outcome.stalled, Outcome.converged)
 interrupted, failed or diverged)."""
 
 
-def _polishing(targets: Sequence[AbstractTarget], goals: Sequence[int]) -> int:
-    """The polishing steps the goal targets ask for (:func:`~aerodiff.design.targets.polished`;
-    0: none)."""
-    return max((getattr(targets[i], "polish_steps", 0) for i in goals), default=0)
-
-
 def _polish(steps: Steps, opt, targets: list[AbstractTarget], free: FreeParameters,
-            sim: Simulation, scene: Scene, goals: Goals, *, jac: str, gradients: str,
+            sim: Simulation, scene: Scene, goals: Goals, n: int, *, jac: str, gradients: str,
             shadow_rate: float, regularisation: float, verbose: bool,
             callback: Callable[..., Any] | None) -> Steps:
     """Go on from the best design with the polished goals' fair residual
-    (:func:`~aerodiff.design.targets.fair_capture`) for up to their ``polish_steps``; the
-    better of the two stages' best designs, ranked by the goals' bodies met (the stages'
-    losses are of different residuals), is the solve's."""
-    n = _polishing(targets, goals.indices)
-    fair = [fair_capture(t) if isinstance(t, Capture) and getattr(t, "polish_steps", 0)
-            else t for t in targets]
+    (:func:`~aerodiff.design.targets.fair_capture`) for up to ``n`` steps; the better of the
+    two stages' best designs, ranked by the goals' bodies met (the stages' losses are of
+    different residuals), is the solve's."""
+    mouths = polished_goals(targets, goals.indices)
+    fair = [fair_capture(t) if i in mouths and isinstance(t, Capture) else t
+            for i, t in enumerate(targets)]
     if verbose:
-        names = ", ".join(goals.names[i] for i, t in enumerate(targets)
-                          if getattr(t, "polish_steps", 0))
+        names = ", ".join(goals.names[i] for i in mouths)
         say(f"solve: polishing ({names}: a residual that does not credit a flight inside "
             f"the bin) for up to {n} steps; compiling ...")
     residuals = residual_function(fair, free, sim, gradients, shadow_rate, regularisation)
@@ -214,6 +213,7 @@ class _Problem:
     goal_fraction: float
     solver: str
     gradients: str
+    polish: int
 
     def report_on(self, scene: Scene, bodies: dict[str, Any]) -> list[dict[str, Any]]:
         """The report of ``scene`` with other ``bodies``, judged like the design."""
@@ -225,7 +225,7 @@ def _opening_line(problem: _Problem, program: StepProgram, goals: Goals,
     free = problem.free
     margined = any(getattr(t, "margin", 0.0) and not isinstance(t, Avoid)
                    for t in problem.targets)
-    polish = _polishing(problem.targets, problem.goals)
+    polish = problem.polish
     return (f"solve: {free.size} free values ({', '.join(free.names)}), "
             f"{program.n_residuals} residuals, {problem.solver} (jac={program.jac_mode}, "
             f"{problem.gradients} gradients), up to {max_steps} steps"

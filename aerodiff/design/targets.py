@@ -522,7 +522,7 @@ POLISH_ROBUST_SCALE = 0.1
 def fair_capture(target: Capture, inside_rate: float = POLISH_INSIDE_RATE,
                  robust_scale: float | None = POLISH_ROBUST_SCALE) -> Capture:
     """A copy of a mouth's :class:`Capture` whose residual does not credit a flight inside the
-    bin: the residual :func:`~aerodiff.solve` polishes a design with (see :func:`polished`).
+    bin: the residual :func:`~aerodiff.solve` polishes a design with (its ``polish``).
 
     ``inside_rate`` (1/s, >= 0): each segment's gap grows by it times the time integral, up to
     the segment's start, of the body's depth inside the bin (behind the mouth's plane and
@@ -541,24 +541,6 @@ def fair_capture(target: Capture, inside_rate: float = POLISH_INSIDE_RATE,
     out = copy.copy(target)
     object.__setattr__(out, "inside_rate", inside_rate)
     object.__setattr__(out, "robust_scale", robust_scale)
-    object.__setattr__(out, "polish_steps", 0)
-    return out
-
-
-def polished(target: Capture, steps: int = 20) -> Capture:
-    """A copy of a mouth's :class:`Capture` that :func:`~aerodiff.solve` goes on with after
-    its steps, for up to ``steps`` more, with the residual of :func:`fair_capture`, unless
-    every goal was met. Capture's own residual credits a body drawn in through the bin's wall
-    for rising inside the bin to just under the mouth: the loss then has a barrier on the way
-    to designs that catch more (``benchmarks/README.md``, "Robustness"), which the fair
-    residual removes; from the start, though, it solves worse. The best design of both stages,
-    ranked by the goals, is the solve's. The built-in cyclone bin's particle problem uses it;
-    a scene file does not keep it."""
-    fair_capture(target)  # the same checks
-    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
-        raise ValueError(f"polished: steps = {steps!r} must be a whole number >= 1")
-    out = copy.copy(target)
-    object.__setattr__(out, "polish_steps", steps)
     return out
 
 
@@ -681,7 +663,6 @@ class Capture(AbstractTarget):
     rig: str | None = eqx.field(static=True)
     inside_rate: float = eqx.field(static=True)
     robust_scale: float | None = eqx.field(static=True)
-    polish_steps: int = eqx.field(static=True)
 
     def __init__(self, bodies: str, region: AbstractRegion, by: float, *,
                  indices: Sequence[int] | None = None, weight: float = 1.0,
@@ -695,8 +676,8 @@ class Capture(AbstractTarget):
         self.entry_penalty = _check_number(f"Capture({bodies})", "entry_penalty",
                                            entry_penalty, minimum=0.0)
         self.margin = _check_number(f"Capture({bodies})", "margin", margin, minimum=0.0)
-        # the polishing residual and stage (fair_capture, polished), not arguments
-        self.inside_rate, self.robust_scale, self.polish_steps = 0.0, None, 0
+        # the polishing residual (fair_capture, solve's polish), not arguments
+        self.inside_rate, self.robust_scale = 0.0, None
         if rig is not None and not isinstance(rig, str):
             raise ValueError(f"Capture({bodies}): rig = {rig!r} must be the name of the "
                              "scene's rig whose coordinates the region is written in")

@@ -392,6 +392,7 @@ _SOLVE_KEYS = {
     "frame_rate": _positive, "shadow_rate": _positive,
     "regularisation": lambda at, key, v: read_number(at, key, v, minimum=0.0),
     "save_every": _count, "substeps": _count, "max_steps": _count, "patience": _count,
+    "polish": lambda at, key, v: read_integer(at, key, v, minimum=0),
     "solver": _choice(*sorted(SOLVERS)),
     "jac": _choice("auto", "fwd", "bwd"),
     "gradients": _choice("exact", "shadow"),

@@ -9,7 +9,6 @@ import numpy as np
 from .._problem import Problem, Settings
 from ..body.contact import Ground
 from ..design import Avoid, Capture, free
-from ..design.targets import polished
 from ..flow.field import Flow
 from ..flow.primitives import PointSource, SpiralVortex, Uniform
 from ..flow.window import Window
@@ -141,14 +140,14 @@ shadow gradients), see :class:`Capture`; particles (exact gradients) are caught 
 often without it."""
 
 PARTICLE_POLISH_STEPS = 20
-"""Polishing steps of the full-size particle problem
-(:func:`~aerodiff.design.targets.polished`): after its 40 steps the solve goes on from its
+"""Polishing steps of the full-size particle problem (``settings.polish``, the ``polish`` of
+:func:`~aerodiff.solve`): after its 40 steps the solve goes on from its
 best design with a mouth residual that does not credit a particle for rising inside the bin
 after it was drawn in through the wall (Capture's own residual has a barrier there on the
 way to designs that catch more). Quick protocol (AVX2 and native x seeds 0-1): caught
 91-94% -> 96-97%, held out 91-94% -> 96-98%, fresh 88-94% -> 96-97% (``benchmarks/README.md``,
-"Robustness"). Not at the test size (a scene file does not keep the stage, and the small
-problem is saved and loaded back)."""
+"Robustness"). Not for the small problem (its 25 steps are the quick look) nor for leaves
+(no gain measured)."""
 
 # Bounds of the cyclone bin's free parameters (see cyclone_bin_problem); the strongest flow
 # they allow sets the problem's substeps.
@@ -243,11 +242,11 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
         if solid else Capture("leaves", BIN_MOUTH, by=4.0, name="mouth",
                               entry_penalty=LEAF_ENTRY_PENALTY if leaves else 0.0,
                               margin=LEAF_MARGIN if leaves else 0.0)
-    if not (leaves or solid or small):
-        goal = polished(goal, PARTICLE_POLISH_STEPS)
+    polish = 0 if leaves or solid or small else PARTICLE_POLISH_STEPS
     walls = _beside(BIN) if solid else BIN_WALLS
     solve = {"max_steps": steps, "goal_fraction": 0.8 if small else 0.95, "goals": (goal.name,),
-             "ensemble": seeds, **({"gradients": "shadow", "patience": steps} if leaves else {})}
+             "ensemble": seeds, "polish": polish,
+             **({"gradients": "shadow", "patience": steps} if leaves else {})}
     return Problem(
         scene=scene,
         targets=(goal, *(Avoid("leaves", wall, margin=0.02, weight=WALL_WEIGHT, name=wall_name)

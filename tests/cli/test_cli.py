@@ -479,6 +479,9 @@ def test_interrupted_solve_still_writes_its_best_design(tmp_path, monkeypatch):
      "no [[targets]]: nothing to solve for"),
     (lambda t: t.replace('[free]\nnames = ["flow.wind.velocity"]\n', ""), "no [free] table"),
     (lambda t: t.replace("drag = 4e-2", "drag = 400.0"), "too stiff"),  # fails in solve()
+    # refused by solve() before compiling, in the scene file's terms
+    (lambda t: t.replace("max_steps = 20", "max_steps = 20\npolish = 3"),
+     "[solve] polish = 3 polishes a goal Capture through a mouth"),
 ])
 def test_bad_scene_file_fails_with_status_2_and_writes_nothing(tmp_path, change, message):
     scene_file = tmp_path / "scene.toml"
@@ -496,6 +499,7 @@ def test_bad_scene_file_fails_with_status_2_and_writes_nothing(tmp_path, change,
     (["solve"], "required"),
     (["solve", "scene.toml", "--max-steps", "x"], "invalid int value"),
     (["solve", "scene.toml", "--max-steps", "0"], "--max-steps must be a positive integer"),
+    (["solve", "scene.toml", "--polish", "-1"], "--polish must be a whole number of steps"),
     (["solve", "missing.toml"], "missing.toml: no such scene file"),
 ])
 def test_solve_usage_errors(argv, message, tmp_path, monkeypatch):

@@ -10,7 +10,7 @@ import pytest
 
 import aerodiff as ad
 from aerodiff.design import free, solve
-from aerodiff.design.targets import FRONT_PENALTY, Capture, fair_capture, polished
+from aerodiff.design.targets import FRONT_PENALTY, Capture, fair_capture
 from aerodiff.sim import RESULTS, BodyTrajectory, Trajectory
 
 MOUTH = ad.Disk(centre=[0.0, 0.0, 0.0], normal=[0.0, 0.0, 1.0], radius=0.3)
@@ -52,16 +52,23 @@ def test_fair_residual_takes_back_the_credit_of_a_flight_inside_the_bin():
         np.testing.assert_array_equal(m, [False, True, False])
 
 
-def test_polished_and_fair_capture_check_their_input():
-    cap = Capture("leaves", MOUTH, by=2.0)
-    assert polished(cap, 5).polish_steps == 5 and cap.polish_steps == 0
-    assert fair_capture(polished(cap)).polish_steps == 0
-    with pytest.raises(ValueError, match="steps = 0 must be a whole number >= 1"):
-        polished(cap, 0)
+def test_polish_and_fair_capture_check_their_input():
+    cap = Capture("leaves", MOUTH, by=0.1)
     with pytest.raises(ValueError, match="a Capture of a mouth"):
-        polished(Capture("leaves", ad.Sphere([0.0, 0.0, 0.0], 0.3), by=2.0))
+        fair_capture(Capture("leaves", ad.Sphere([0.0, 0.0, 0.0], 0.3), by=2.0))
     with pytest.raises(ValueError, match="robust_scale must be positive"):
         fair_capture(cap, robust_scale=0.0)
+    scene = ad.Scene(ad.Flow(wind=ad.Uniform((1.0, 0.0, 0.0))),
+                     {"leaves": ad.Particles(np.zeros((1, 3)), mass=1e-3, drag=1e-2)})
+    fp = free(scene, "flow.wind.velocity")
+    for polish, match in ((-1, "polish must be a whole number of steps >= 0, got -1"),
+                          (True, "polish must be a whole number"),
+                          (3, "polish = 3 polishes a goal Capture through a mouth")):
+        ball = Capture("leaves", ad.Sphere([0.0, 0.0, 0.0], 0.3), by=0.1)
+        with pytest.raises(ValueError, match=match):
+            solve(scene, [ball], fp, 0.1, 0.05, polish=polish, verbose=False)
+    with pytest.raises(ValueError, match="polish = 3 polishes"):  # the mouth is no goal
+        solve(scene, [ball, cap], fp, 0.1, 0.05, polish=3, goals=[0], verbose=False)
 
 
 @pytest.mark.filterwarnings("ignore::aerodiff.design.DesignWarning")  # the deadline is far
@@ -74,9 +81,9 @@ def test_solve_goes_on_polishing_after_its_steps(capsys):
     scene = ad.Scene(ad.Flow(wind=ad.Uniform((1.2, 0.0, 0.0))), {"dust": dust},
                      gravity=(0.0, 0.0, 0.0))
     mouth = ad.Disk(centre=[0.5, 0.0, 1.0], normal=[-1.0, 0.0, 0.0], radius=0.3)
-    goal = polished(Capture("dust", mouth, by=0.5, name="mouth"), steps=2)
+    goal = Capture("dust", mouth, by=0.5, name="mouth")
     result = solve(scene, [goal], free(scene, "flow.wind.velocity"), 0.5, 1 / 30,
-                   max_steps=2, verbose=True, checkpoint="none")
+                   max_steps=2, polish=2, verbose=True, checkpoint="none")
     out = capsys.readouterr().out
     assert "then up to 2 polishing ones" in out and "solve: polishing (mouth" in out
     main = [e for e in result.history if not e.get("polish")]

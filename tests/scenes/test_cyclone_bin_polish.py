@@ -1,14 +1,24 @@
-"""The cyclone bin's particle problem polishes at full size (its goal asks solve() for the
-stage); the test size and the solid bin do not."""
+"""The cyclone bin's particle problem polishes at full size (``settings.polish``); the small
+problem, the leaves and the solid bin do not; a scene file keeps the setting."""
 
-from aerodiff import scenes
+import pytest
+
+from aerodiff import io, scenes
 from aerodiff.scenes._cyclone_bin import PARTICLE_POLISH_STEPS
 
 
-def test_the_full_size_particle_problem_polishes_and_no_other():
-    goal = scenes.problem("cyclone_bin", body="particles", n=2).targets[0]  # not small
-    assert goal.name == "mouth" and goal.polish_steps == PARTICLE_POLISH_STEPS == 20
-    assert goal.inside_rate == 0.0 and goal.robust_scale is None  # its own residual first
-    for options in ({"small": True}, {"solid": True}):
+def test_the_full_size_particle_problem_polishes_and_no_other(tmp_path):
+    problem = scenes.problem("cyclone_bin", body="particles", n=2)  # not small
+    goal = problem.targets[0]
+    assert problem.settings.polish == PARTICLE_POLISH_STEPS == 20
+    assert problem.solve_kwargs()["polish"] == 20
+    assert goal.name == "mouth" and goal.inside_rate == 0.0 and goal.robust_scale is None
+    for options in ({"small": True}, {"solid": True}, {"body": "leaves"}):
         options = {"body": "particles", "n": 2, **options}
-        assert scenes.problem("cyclone_bin", **options).targets[0].polish_steps == 0
+        assert scenes.problem("cyclone_bin", **options).settings.polish == 0
+    path = tmp_path / "polished.toml"
+    io.save(problem, path)
+    assert "polish = 20" in path.read_text() and io.load(path).settings.polish == 20
+    path.write_text(path.read_text().replace("polish = 20", "polish = -2"))
+    with pytest.raises(io.SceneFileError, match=r"\[solve\].*polish.*must be >= 0"):
+        io.load(path)
