@@ -569,31 +569,42 @@ def square_ring(per_side: int) -> np.ndarray:
 SHEET_CORE = 0.1
 
 
+# m^2: a squared distance from a segment's end below which it is taken as this (the
+# reciprocal square roots and their derivatives stay finite on a mesh's vertices)
+_NEAR_END2 = 1e-12
+
+
 def segment_kernels(a: Array, b: Array, x: Array, core: Array) -> tuple[Array, Array, Array]:
     """Velocity components (P, E) at points x (P, 3) of straight vortex segments a -> b
     (E, 3 each) of unit circulation (Biot-Savart), with a compact core of radius ``core``
     (E,) m: within the distance ``core`` of the segment's line, h, the field is scaled by
     1 - (1 - h^2 / core^2)^3 (finite on the filament, twice differentiable at the core's
-    edge), and beyond it exact, so irrotational there. It costs about 14 point sources a
-    segment, a Lamb-Oseen core 20, an algebraic one, h^2 / (h^2 + core^2), 4.6, but that
-    one left 1% of vorticity eleven cores away."""
+    edge), and beyond it exact, so irrotational there. Written with r1 x r2 = r0 x r1,
+    r0 . r2 = r0 . r1 - |r0|^2, two reciprocal square roots and one division per pair
+    (XLA:CPU does not fuse past a square root or a division with several consumers): about
+    4 point sources a segment, against 14 written from r1 / |r1| and r2 / |r2|; a Lamb-Oseen
+    core cost 20, an algebraic one, h^2 / (h^2 + core^2), 4.6, but that one left 1% of
+    vorticity eleven cores away."""
     d = [x[:, i:i + 1] - a[None, :, i] for i in range(3)]  # r1 = x - a
-    e = [x[:, i:i + 1] - b[None, :, i] for i in range(3)]  # r2 = x - b
-    r0 = [b[None, :, i] - a[None, :, i] for i in range(3)]
-    cx = d[1] * e[2] - d[2] * e[1]
-    cy = d[2] * e[0] - d[0] * e[2]
-    cz = d[0] * e[1] - d[1] * e[0]
+    r0v = b - a
+    r0 = [r0v[None, :, i] for i in range(3)]
+    l2 = jnp.sum(r0v * r0v, -1)[None, :]
+    e = [d[i] - r0[i] for i in range(3)]  # r2 = x - b
+    cx = r0[1] * d[2] - r0[2] * d[1]  # r1 x r2 = r0 x r1
+    cy = r0[2] * d[0] - r0[0] * d[2]
+    cz = r0[0] * d[1] - r0[1] * d[0]
     c2 = cx * cx + cy * cy + cz * cz  # |r1 x r2|^2 = h^2 l^2
-    width2 = core * core * jnp.sum((b - a) ** 2, -1)  # (E,): c2 at h = core
+    width2 = (core * core)[None, :] * l2  # c2 at h = core
     # t = min(h^2 / core^2, 1); inside, (1 - (1 - t)^3) / c2 = (3 - 3 t + t^2) / width2,
     # outside 1 / c2: one expression, (3 - 3 t + t^2) / max(c2, width2), no 0 / 0
-    t = jnp.minimum(c2, width2[None, :]) * (1.0 / width2)[None, :]
-    scale = (3.0 + t * (t - 3.0)) / jnp.maximum(c2, width2[None, :])
-    r1 = jnp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + 1e-30)
-    r2 = jnp.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + 1e-30)
-    dot = (r0[0] * (d[0] / r1 - e[0] / r2) + r0[1] * (d[1] / r1 - e[1] / r2)
-           + r0[2] * (d[2] / r1 - e[2] / r2))
-    f = INV_4PI * dot * scale
+    t = jnp.minimum(c2, width2) / width2
+    along = r0[0] * d[0] + r0[1] * d[1] + r0[2] * d[2]  # r0 . r1
+    # r0 . (r1 / |r1| - r2 / |r2|)
+    dot = along * jax.lax.rsqrt(jnp.maximum(d[0] * d[0] + d[1] * d[1] + d[2] * d[2],
+                                            _NEAR_END2)) \
+        - (along - l2) * jax.lax.rsqrt(jnp.maximum(e[0] * e[0] + e[1] * e[1] + e[2] * e[2],
+                                                   _NEAR_END2))
+    f = INV_4PI * dot * (3.0 + t * (t - 3.0)) / jnp.maximum(c2, width2)
     return f * cx, f * cy, f * cz
 
 
