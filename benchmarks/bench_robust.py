@@ -16,8 +16,9 @@ the caught fraction across the instruction sets of one seed, and whether the bar
     python benchmarks/bench_robust.py --problems cyclone_bin:particles --seeds 0 1
     python benchmarks/bench_robust.py --worker --problem cyclone_bin --body leaves --seed 0
 
-Problems are ``name[+solid][:body]`` of :func:`aerodiff.scenes.problem` (``+solid``: with
-``solid=True``); ``second_bin`` is a bin
+Problems are ``name[+solid|+deflect][:body]`` of :func:`aerodiff.scenes.problem` (``+solid``:
+with ``solid=True``; ``+deflect``: with ``deflect=True``, the cyclone bin's bin solid and
+deflecting the wind); ``second_bin`` is a bin
 problem written in this file from the documentation, as a user would (another bin position,
 leaf patch and draft flow), so that the bars are not met by tuning one problem.
 """
@@ -126,13 +127,14 @@ def second_bin(body: str = "leaves", seed: int = 0, n: int = 100, small: bool = 
 
 def build(name: str, body: str, seed: int, small: bool = False):
     """``(problem, make_bodies)`` for a built-in problem (``NAME+solid``: with
-    ``solid=True``, its bin or slide a solid obstacle) or :func:`second_bin`."""
+    ``solid=True``, its bin or slide a solid obstacle; ``NAME+deflect``: with
+    ``deflect=True``) or :func:`second_bin`."""
     if name == "second_bin":
         return second_bin(body=body, seed=seed, small=small)
     from aerodiff import scenes
 
     name, _, variant = name.partition("+")
-    options = {"solid": True} if variant == "solid" else {}
+    options = {variant: True} if variant in ("solid", "deflect") else {}
     problem = scenes.problem(name, seed=seed, body=body, small=small, **options)
 
     def make_bodies(count, s):

@@ -233,12 +233,13 @@ SIGNATURES = {
     ),
     'aerodiff.scenes.cyclone_bin': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
-        " 'str' = 'leaves', solid: 'bool' = False) -> 'tuple[Scene, Settings]'"
+        " 'str' = 'leaves', solid: 'bool' = False, deflect: 'bool' = False) -> "
+        "'tuple[Scene, Settings]'"
     ),
     'aerodiff.scenes.cyclone_bin_problem': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False, body:"
-        " 'str' = 'leaves', max_steps: 'int | None' = None, solid: 'bool' = False)"
-        " -> 'Problem'"
+        " 'str' = 'leaves', max_steps: 'int | None' = None, solid: 'bool' = False,"
+        " deflect: 'bool' = False) -> 'Problem'"
     ),
     'aerodiff.scenes.leaves': (
         "(n: 'int | None' = None, seed: 'int' = 0, small: 'bool' = False) -> "

@@ -55,6 +55,7 @@ from ._cyclone_bin import LEAF_MARGIN as LEAF_MARGIN
 from ._cyclone_bin import WALL_WEIGHT as WALL_WEIGHT
 from ._cyclone_bin import cyclone_bin as cyclone_bin
 from ._cyclone_bin import cyclone_bin_problem as cyclone_bin_problem
+from ._cyclone_bin import deflecting_bin as deflecting_bin
 from ._slide import LANDING as LANDING
 from ._slide import SLIDE as SLIDE
 from ._slide import SLIDE_MESH as SLIDE_MESH

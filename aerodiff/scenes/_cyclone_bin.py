@@ -39,6 +39,13 @@ BIN_WALL_NAMES = ("bin wall, upwind (-x)", "bin wall, downwind (+x)", "bin wall,
                   "bin wall, +y")
 """The names of the ``cyclone_bin`` problem's wall targets, one per box of :data:`BIN_WALLS`."""
 
+def deflecting_bin() -> Bin:
+    """:data:`BIN` deflecting the wind (``deflect=True``): the air goes around its wall and
+    in only at its mouth (a doublet sheet of 304 unknowns, ``aerodiff.flow.deflection``)."""
+    return Bin(BIN.centre, BIN.radius, BIN.height, BIN.thickness, BIN.floor, shape=BIN.shape,
+               contact=BIN.contact, deflect=True)
+
+
 WALL_WEIGHT = 0.05
 """Weight of the ``cyclone_bin`` problem's wall targets (see :func:`cyclone_bin_problem`)."""
 
@@ -67,7 +74,8 @@ def _cyclone_patch() -> Box:
 
 @register
 def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
-                body: str = "leaves", solid: bool = False) -> tuple[Scene, Settings]:
+                body: str = "leaves", solid: bool = False,
+                deflect: bool = False) -> tuple[Scene, Settings]:
     """Leaves lifted by an updraft and funnelled into a bin by a cyclone (paper, figs 5-7).
 
     A bin stands at the origin with its mouth 0.9 m up (radius 0.3 m, :data:`BIN_MOUTH`).
@@ -89,7 +97,10 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
     By default leaves pass through the bin's walls, as in the paper: those drawn in low end
     up inside the bin without passing the mouth, which the Capture target does not count.
     With ``solid=True`` the bin stands as a solid obstacle (:data:`BIN`,
-    ``scene.obstacles["bin"]``): its wall and floor collide.
+    ``scene.obstacles["bin"]``): its wall and floor collide. With ``deflect=True`` it is solid
+    and deflects the wind too (:func:`deflecting_bin`): the sinks draw air in only through
+    the mouth, the wind goes around the wall. The ground does not deflect: the updraft is
+    air that comes out of it.
 
     Arguments:
         n: number of bodies; default 100 leaves or :data:`PARTICLE_COUNT` (300) particle
@@ -100,6 +111,7 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
         body: ``"leaves"`` (six-triangle leaves, flat) or ``"particles"`` (particle leaves of
             the same masses and fall speeds, eq 6).
         solid: whether the bin is a solid obstacle (default False).
+        deflect: whether the bin is solid and deflects the wind (default False).
 
     Returns:
         The scene and its settings: 4 s at dt = 1/240 s, frames every 4 steps, the fewest
@@ -109,7 +121,8 @@ def cyclone_bin(n: int | None = None, seed: int = 0, small: bool = False,
         n = default_count(body, small)
     bodies = draw_bodies(body, n, seed, _cyclone_patch(), flat=True)
     scene = Scene(flow=_cyclone_flow(), bodies={"leaves": bodies}, ground=Ground(height=0.0),
-                  obstacles={"bin": BIN} if solid else None)
+                  obstacles={"bin": deflecting_bin() if deflect else BIN}
+                  if solid or deflect else None)
     return scene, stable_settings([scene], t1=4.0, dt=1 / 240, save_every=4)
 
 
@@ -144,8 +157,9 @@ PARTICLE_POLISH_STEPS = 20
 :func:`~aerodiff.solve`): after its 40 steps the solve goes on from its
 best design with a mouth residual that does not credit a particle for rising inside the bin
 after it was drawn in through the wall (Capture's own residual has a barrier there on the
-way to designs that catch more). Quick protocol (AVX2 and native x seeds 0-1): caught
-91-94% -> 96-97%, held out 91-94% -> 96-98%, fresh 88-94% -> 96-97% (``benchmarks/README.md``,
+way to designs that catch more). The full protocol (4 instruction sets x seeds 0-4): caught
+94.7-98.7%, held out 94.0-99.0%, fresh 93.9-97.8%, the instruction sets of a seed within 1.7
+points; the plain solve, 40 steps, on the quick protocol: 91-94% caught (``benchmarks/README.md``,
 "Robustness"). Not for the small problem (its 25 steps are the quick look) nor for leaves
 (no gain measured)."""
 
@@ -165,7 +179,7 @@ _CYCLONE_BOUNDS = {
 @register_problem("cyclone_bin")
 def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False,
                         body: str = "leaves", max_steps: int | None = None,
-                        solid: bool = False) -> Problem:
+                        solid: bool = False, deflect: bool = False) -> Problem:
     """Solve the cyclone bin: every body captured by the bin's mouth by t = 4 s.
 
     Targets: ``Capture("leaves", BIN_MOUTH, by=4.0, name="mouth")``, the goal, and one
@@ -223,11 +237,17 @@ def cyclone_bin_problem(n: int | None = None, seed: int = 0, small: bool = False
     The design counts as solved (``result.successful``, the exit status of ``aerodiff demo``)
     when at least 95% of the bodies are captured (80% when ``small``).
 
+    With ``deflect=True``, as ``solid=True`` with the bin deflecting the wind
+    (:func:`deflecting_bin`): each step evaluates its sheet at every body's point, so a
+    solve costs several times more (``benchmarks/README.md``, "Wind around obstacles").
+
     Arguments:
-        n, seed, small, body, solid: as for :func:`cyclone_bin`.
+        n, seed, small, body, solid, deflect: as for :func:`cyclone_bin`.
         max_steps: the solver's iteration limit; default 40 (25 when ``small``).
     """
-    scene, settings = cyclone_bin(n=n, seed=seed, small=small, body=body, solid=solid)
+    scene, settings = cyclone_bin(n=n, seed=seed, small=small, body=body, solid=solid,
+                                  deflect=deflect)
+    solid = solid or deflect
     held_out, _ = cyclone_bin(n=n, seed=seed + 1, small=small, body=body)
     strongest = eqx.tree_at(lambda s: s.flow, scene, _cyclone_flow(
         wind=6.0, updraft=7.0, swirl=20.0, sink=-100.0, inhale=-100.0, sink_height=0.2))

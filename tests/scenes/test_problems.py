@@ -241,6 +241,9 @@ def test_solid_bin_and_slide_name_their_obstacles():
     assert all(float(t.region.lo[0]) >= 0.34 or float(t.region.hi[0]) <= -0.34
                or min(abs(float(t.region.lo[1])), abs(float(t.region.hi[1]))) >= 0.34
                for t in p.targets[1:])  # the air outside the wall, not in it
+    deflecting = scenes.get("cyclone_bin", small=True, body="particles", deflect=True)[0]
+    assert deflecting.obstacles["bin"].deflect and not deflecting.ground.deflect
+    assert float(deflecting.obstacles["bin"].height) == float(scenes.BIN.height)
     slide = scenes.problem("slide", small=True, solid=True)
     assert slide.scene.obstacles["slide"] is scenes.SLIDE_MESH
     assert slide.targets[0].region is scenes.SLIDE_MESH
