@@ -304,8 +304,10 @@ def summarise(runs: list[dict]) -> dict:
 
 
 def time_against(args, rounds: int = 3) -> dict:
-    """The solve's seconds (native instruction set, seed 0) against a baseline source tree's,
-    interleaved rounds in fresh processes, each after waiting for a quiet machine."""
+    """The solve's seconds (native instruction set, seed 0) against a baseline's: a source
+    tree's (``--baseline``) or this package's with other solve() options
+    (``--baseline-set``), interleaved rounds in fresh processes, each after waiting for a
+    quiet machine."""
     out = {}
     for spec in args.problems:
         name, _, body = spec.partition(":")
@@ -313,14 +315,18 @@ def time_against(args, rounds: int = 3) -> dict:
                "--body", body or "leaves", "--seed", 0, "--fresh", 0]
         runs = {"this": [], "baseline": []}
         for _ in range(rounds):
-            for which, env in (("this", {}), ("baseline", {"PYTHONPATH": args.baseline})):
-                run = spawn(cmd, env=env, wait_quiet_s=60)
+            for which, env, more in (
+                    ("this", {}, []),
+                    ("baseline", {"PYTHONPATH": args.baseline} if args.baseline else {},
+                     ["--set", *args.baseline_set] if args.baseline_set else [])):
+                run = spawn(cmd + more, env=env, wait_quiet_s=60)
                 runs[which].append(run)
                 log(f"{spec} {which}: {run.get('seconds', run.get('error'))}")
         med = {k: statistics.median(r["seconds"] for r in v if "seconds" in r)
                for k, v in runs.items()}
         out[spec] = {"runs": runs, "median_s": med, "ratio": med["this"] / med["baseline"]}
-    return {"timing": out, "baseline_src": args.baseline, "machine": machine()}
+    return {"timing": out, "baseline_src": args.baseline, "baseline_set": args.baseline_set,
+            "machine": machine()}
 
 
 def main(argv=None) -> int:
@@ -344,6 +350,9 @@ def main(argv=None) -> int:
                         help="time mode: the solve of seed 0 three times each, interleaved, "
                         "with this package and with the aerodiff source tree SRC (e.g. a "
                         "checkout of an earlier commit), and their ratio")
+    parser.add_argument("--baseline-set", nargs="+", metavar="KEY=JSON",
+                        help="time mode against this package with these solve() options "
+                        "(e.g. polish=0: the solve without its polishing stage)")
     parser.add_argument("--warm", action="store_true",
                         help="experiment: solve the particle problem first and start from it")
     parser.add_argument("--leaf-ensemble", type=int, default=None, metavar="K",
@@ -356,7 +365,7 @@ def main(argv=None) -> int:
     if args.worker:
         emit(worker(args))
         return 0
-    if args.baseline:
+    if args.baseline or args.baseline_set:
         print_json(time_against(args), args.out, indent=1)
         return 0
     if args.quick:

@@ -371,8 +371,10 @@ class ObstacleDeflected(AbstractField):
         rhs = -jnp.sum(u * now.normals, -1)
         if self.fixed_matrix:
             assert self.matrix is not None
+            # throw=False: a non-finite flow (a solver's trial design) makes non-finite
+            # strengths, which the simulation flags, rather than an error that ends a solve
             return lx.linear_solve(lx.MatrixLinearOperator(self.matrix), rhs, lx.LU(),
-                                   state=self.lu).value
+                                   state=self.lu, throw=False).value
         return jnp.linalg.solve(self._assemble(now), rhs)
 
     def solve(self, t=0.0) -> Array:

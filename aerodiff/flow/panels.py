@@ -378,8 +378,9 @@ def _solve(field: PanelDeflected, t) -> Array:
     c, n = field.collocation()
     u = jnp.stack(field.flow.velocity_components(split(c), t), axis=-1)
     rhs = -jnp.sum(u * n, axis=-1)
+    # throw=False: a non-finite flow makes non-finite densities, flagged by the simulation
     solution = lx.linear_solve(lx.MatrixLinearOperator(field.matrix), rhs, lx.LU(),
-                               state=field.lu)
+                               state=field.lu, throw=False)
     return solution.value
 
 
@@ -582,7 +583,7 @@ def segment_kernels(a: Array, b: Array, x: Array, core: Array) -> tuple[Array, A
     edge), and beyond it exact, so irrotational there. Written with r1 x r2 = r0 x r1,
     r0 . r2 = r0 . r1 - |r0|^2, two reciprocal square roots and one division per pair
     (XLA:CPU does not fuse past a square root or a division with several consumers): about
-    4 point sources a segment, against 14 written from r1 / |r1| and r2 / |r2|; a Lamb-Oseen
+    6 point sources a segment, against 14 written from r1 / |r1| and r2 / |r2|; a Lamb-Oseen
     core cost 20, an algebraic one, h^2 / (h^2 + core^2), 4.6, but that one left 1% of
     vorticity eleven cores away."""
     d = [x[:, i:i + 1] - a[None, :, i] for i in range(3)]  # r1 = x - a
