@@ -42,7 +42,7 @@ BIN_WALL_NAMES = ("bin wall, upwind (-x)", "bin wall, downwind (+x)", "bin wall,
 def deflecting_bin() -> Bin:
     """:data:`BIN` deflecting the wind (``deflect=True``): the air goes around its wall and
     in only at its mouth (a doublet sheet of 304 unknowns, ``aerodiff.flow.deflection``)."""
-    return Bin(BIN.centre, BIN.radius, BIN.height, BIN.thickness, BIN.floor, shape=BIN.shape,
+    return Bin(BIN.centre, BIN.radius, BIN.height, float(BIN.thickness), BIN.floor, shape=BIN.shape,
                contact=BIN.contact, deflect=True)
 
 
