@@ -25,11 +25,12 @@ A_ij += n_i . R v_j(M c_i). A face lying on the plane (a box standing on the gro
 inside the body and its image together and gets no unknown; a body below it is refused.
 
 When the matrix is built: for obstacles that stand still it is assembled and
-LU-factorised (lineax) once, when the field is built. One moving obstacle alone (a Track
-position or a rig), with no deflecting plane, moves rigidly with its unknowns, which leaves
-A unchanged: the same factors serve every time. Otherwise (two obstacles moving relative
-to each other, or a moving one over a mirror) A is assembled and solved at each evaluation
-time. The strengths are solved once for a steady scene and at each time otherwise.
+LU-factorised once, when the field is built (``panels.factored_solve``). One moving
+obstacle alone (a Track position or a rig), with no deflecting plane, moves rigidly with
+its unknowns, which leaves A unchanged: the same factors serve every time. Otherwise (two
+obstacles moving relative to each other, or a moving one over a mirror) A is assembled and
+solved at each evaluation time. The strengths are solved once for a steady scene and at
+each time otherwise.
 
 Accuracy and cost (``benchmarks/README.md``, "Wind around obstacles"): exact at the
 collocation points; between them a first-order error for source panels (1.8% of the free
@@ -47,7 +48,6 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import numpy as np
 from jaxtyping import Array
 
@@ -59,7 +59,9 @@ from .panels import (
     check_mesh,
     face_geometry,
     face_kernels,
+    factored_solve,
     has_tracks,
+    lu_factors,
     panels_velocity,
     segment_kernels,
     sheet_edges,
@@ -371,10 +373,7 @@ class ObstacleDeflected(AbstractField):
         rhs = -jnp.sum(u * now.normals, -1)
         if self.fixed_matrix:
             assert self.matrix is not None
-            # throw=False: a non-finite flow (a solver's trial design) makes non-finite
-            # strengths, which the simulation flags, rather than an error that ends a solve
-            return lx.linear_solve(lx.MatrixLinearOperator(self.matrix), rhs, lx.LU(),
-                                   state=self.lu, throw=False).value
+            return factored_solve(self.matrix, self.lu, rhs)
         return jnp.linalg.solve(self._assemble(now), rhs)
 
     def solve(self, t=0.0) -> Array:
@@ -521,7 +520,7 @@ def _built(field: ObstacleDeflected):
     matrix = lu = None
     if field.fixed_matrix:
         matrix = field._assemble(now)
-        lu = lx.LU().init(lx.MatrixLinearOperator(jax.lax.stop_gradient(matrix)), {})
+        lu = lu_factors(matrix)
     if not field.steady:
         return matrix, lu, None, None
     solved = ObstacleDeflected(field.base, field.surfaces, field.mirror,

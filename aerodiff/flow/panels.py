@@ -23,8 +23,9 @@ sizes computes both branches and costs more, not less.
 The strengths make the normal velocity of (free flow + panels) vanish at the faces'
 centroids (collocation points): A sigma = -n . v_free(c), A_ij = n_i . v_j(c_i) per unit
 sigma_j, A_ii = 1/2. The matrix depends on the mesh only: it is assembled and LU-factorised
-(lineax) once, when the field is built. A flow without Tracks is solved then too; a flow
-with Tracks is re-solved (one back-substitution, O(F^2)) at every time it is evaluated.
+once, when the field is built (:func:`factored_solve`). A flow without Tracks is solved
+then too; a flow with Tracks is re-solved (one back-substitution, O(F^2)) at every time it
+is evaluated.
 
 Accuracy (``benchmarks/bench_panels.py``, float32): |v . n| is below 2e-6 of the free
 stream at the collocation points. Between them constant strengths on flat faces leave a
@@ -45,7 +46,6 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
@@ -232,15 +232,36 @@ def _as_tuple(faces: np.ndarray) -> tuple[tuple[int, int, int], ...]:
     return tuple((int(i), int(j), int(k)) for i, j, k in faces)
 
 
+def lu_factors(matrix: Float[Array, "F F"]) -> tuple[Array, Array]:
+    """The LU factors and pivots of ``matrix`` (``jax.scipy.linalg.lu_factor``), with their
+    gradient stopped: :func:`factored_solve` differentiates through the matrix instead."""
+    return jax.scipy.linalg.lu_factor(jax.lax.stop_gradient(matrix))
+
+
+@jax.custom_jvp
+def factored_solve(matrix: Float[Array, "F F"], factors: tuple[Array, Array],
+                   rhs: Float[Array, " F"]) -> Float[Array, " F"]:
+    """matrix^-1 rhs (F,) by its :func:`lu_factors`; the derivative
+    x' = matrix^-1 (rhs' - matrix' x). Not lineax: its derivative raises on any non-finite
+    input, inside a solver's compiled step too, where a trial design is to be flagged and
+    rejected, not end the solve (``aerodiff.solve`` never raises for a failed design)."""
+    return jax.scipy.linalg.lu_solve(factors, rhs)
+
+
+@factored_solve.defjvp
+def _factored_solve_jvp(primals, tangents):
+    _, factors, rhs = primals
+    d_matrix, _, d_rhs = tangents
+    x = jax.scipy.linalg.lu_solve(factors, rhs)
+    return x, jax.scipy.linalg.lu_solve(factors, d_rhs - d_matrix @ x)
+
+
 # jitted: built eagerly, the matrix's few dozen small operations each compile on first use
 @eqx.filter_jit
 def _factorised(vertices: Array, faces: tuple[tuple[int, int, int], ...]):
-    """The influence matrix (F, F) and its LU factorisation (a lineax state)."""
+    """The influence matrix (F, F) and its :func:`lu_factors`."""
     matrix = _matrix(vertices, np.asarray(faces, np.int64))
-    # lineax stops the state's gradient (it differentiates through the matrix): stopping it
-    # here keeps the factorisation's derivative out of compiled gradients
-    stopped = lx.MatrixLinearOperator(jax.lax.stop_gradient(matrix))
-    return matrix, lx.LU().init(stopped, {})
+    return matrix, lu_factors(matrix)
 
 
 def _matrix(vertices: Array, faces: np.ndarray) -> Array:
@@ -378,10 +399,7 @@ def _solve(field: PanelDeflected, t) -> Array:
     c, n = field.collocation()
     u = jnp.stack(field.flow.velocity_components(split(c), t), axis=-1)
     rhs = -jnp.sum(u * n, axis=-1)
-    # throw=False: a non-finite flow makes non-finite densities, flagged by the simulation
-    solution = lx.linear_solve(lx.MatrixLinearOperator(field.matrix), rhs, lx.LU(),
-                               state=field.lu, throw=False)
-    return solution.value
+    return factored_solve(field.matrix, field.lu, rhs)
 
 
 @eqx.filter_jit

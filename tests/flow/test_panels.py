@@ -22,7 +22,14 @@ import pytest
 
 import aerodiff as ad
 from aerodiff.flow.images import SphereDeflected
-from aerodiff.flow.panels import PanelDeflected, box_surface, icosphere, influence_matrix
+from aerodiff.flow.panels import (
+    PanelDeflected,
+    box_surface,
+    factored_solve,
+    icosphere,
+    influence_matrix,
+    lu_factors,
+)
 
 U = np.array([2.0, 0.5, 0.3])
 MESHES = {"sphere": icosphere(2),  # 320 faces, radius 1 m
@@ -318,3 +325,28 @@ def test_bad_meshes_are_refused_by_name():
         PanelDeflected(U, vertices, faces)  # pyright: ignore[reportArgumentType]
     with pytest.raises(ValueError, match=r"PanelDeflected.vertices"):
         PanelDeflected(flow, vertices[:, :2], faces)
+
+
+def test_factored_solve_and_its_derivative_do_not_raise_on_non_finite_input(x64):
+    """The panels' strengths: A^-1 b by LU factors, with x' = A^-1 (b' - A' x) (against
+    central differences in float64), and a non-finite right-hand side (a solver's trial
+    flow) gives non-finite strengths under jit and jvp, where lineax's derivative raised."""
+    rng = np.random.default_rng(0)
+    a = jnp.asarray(np.eye(5) + 0.3 * rng.normal(size=(5, 5)))
+    b, da, db = jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=(5, 5))), \
+        jnp.asarray(rng.normal(size=5))
+
+    def solve(s):
+        m = a + s * da
+        return factored_solve(m, lu_factors(m), b + s * db)
+
+    np.testing.assert_allclose(solve(0.0), np.linalg.solve(a, b), rtol=1e-12)
+    _, tangent = jax.jvp(solve, (0.0,), (1.0,))
+    h = 1e-6
+    np.testing.assert_allclose(tangent, (solve(h) - solve(-h)) / (2 * h), rtol=1e-7)
+    np.testing.assert_allclose(jax.grad(lambda s: jnp.sum(solve(s) ** 2))(0.0),
+                               2 * jnp.dot(solve(0.0), tangent), rtol=1e-10)
+    bad = b.at[2].set(jnp.nan)
+    x, dx = jax.jit(lambda v: jax.jvp(lambda w: factored_solve(a, lu_factors(a), w),
+                                      (v,), (v,)))(bad)
+    assert not np.all(np.isfinite(x)) and not np.all(np.isfinite(dx))
