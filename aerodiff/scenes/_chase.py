@@ -112,6 +112,12 @@ _CHASE_BOUNDS = {
 CHASE_LEAF_MARGIN = 0.1
 """m: the chase's Capture ``margin`` for six-triangle leaves (as the cyclone bin's)."""
 
+CHASE_PARTICLE_POLISH_STEPS = 20
+"""Polishing steps of the full-size particle chase (``settings.polish``, as the cyclone
+bin's particle problem): single runs 2026-12-22, seed 1, where the plain solve stalls at
+74% caught, 71% held out: 86-89% and 85-87% with it (native, AVX2); seeds 0 and 2 meet
+every goal without it, so the stage does not run (``benchmarks/README.md``, "The chase")."""
+
 
 @register_problem("chase")
 def chase_problem(n: int | None = None, seed: int = 0, small: bool = False,
@@ -131,7 +137,8 @@ def chase_problem(n: int | None = None, seed: int = 0, small: bool = False,
 
     Held-out bodies: seed ``seed + 1``. Six-triangle leaves are solved with shadow-particle
     gradients, a margin of :data:`CHASE_LEAF_MARGIN` and no early stop, as the cyclone
-    bin's; particle leaves with exact gradients. Solved when at least 95% of the bodies are
+    bin's; particle leaves with exact gradients and, at full size, a polishing stage
+    (:data:`CHASE_PARTICLE_POLISH_STEPS`). Solved when at least 95% of the bodies are
     inhaled (80% when ``small``).
 
     Arguments:
@@ -148,8 +155,9 @@ def chase_problem(n: int | None = None, seed: int = 0, small: bool = False,
     steps = max_steps or (25 if small else 40)
     goal = Capture("leaves", CHASE_MOUTH, by=4.0, rig="cart", name="mouth",
                    margin=CHASE_LEAF_MARGIN if leaves else 0.0)
+    polish = 0 if leaves or small else CHASE_PARTICLE_POLISH_STEPS
     solve = {"max_steps": steps, "goal_fraction": 0.8 if small else 0.95, "goals": ("mouth",),
-             **({"gradients": "shadow", "patience": steps} if leaves else {})}
+             "polish": polish, **({"gradients": "shadow", "patience": steps} if leaves else {})}
     return Problem(
         scene=scene,
         targets=(goal,),

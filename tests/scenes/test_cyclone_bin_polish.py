@@ -1,5 +1,6 @@
-"""The cyclone bin's particle problem polishes at full size (``settings.polish``); the small
-problem, the leaves and the solid bin do not; a scene file keeps the setting."""
+"""The cyclone bin's and the chase's particle problems polish at full size
+(``settings.polish``); the small problems, the leaves and the solid bin do not; a scene
+file keeps the setting."""
 
 import pytest
 
@@ -16,6 +17,9 @@ def test_the_full_size_particle_problem_polishes_and_no_other(tmp_path):
     for options in ({"small": True}, {"solid": True}, {"body": "leaves"}):
         options = {"body": "particles", "n": 2, **options}
         assert scenes.problem("cyclone_bin", **options).settings.polish == 0
+    # the chase's particles too (its mouth rides on the rig), not its leaves
+    assert scenes.problem("chase", body="particles", n=2).settings.polish == 20
+    assert scenes.problem("chase", body="leaves", n=2).settings.polish == 0
     path = tmp_path / "polished.toml"
     io.save(problem, path)
     assert "polish = 20" in path.read_text() and io.load(path).settings.polish == 20
