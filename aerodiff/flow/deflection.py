@@ -35,8 +35,8 @@ each time otherwise.
 Accuracy and cost (``benchmarks/README.md``, "Wind around obstacles"): exact at the
 collocation points; between them a first-order error for source panels (1.8% of the free
 stream, median, in a box's faces at 0.25 m panels), about 1% for the bin's sheet and below
-0.1% for a sphere's point sources. Per evaluation point one unknown costs 1.5 (point
-source), 14 (sheet edge) or 16 (source triangle) point-source primitives, twice over a
+0.1% for a sphere's point sources. Per evaluation point one unknown costs 1.2 (point
+source), 5.7 (sheet edge) or 14 (source triangle) point-source primitives, twice over a
 mirror.
 """
 

@@ -317,6 +317,23 @@ def _track_speed_bound(point) -> float:
 
 
 
+def _core_radii(group, centres: np.ndarray) -> np.ndarray:
+    """A group's core radii (m) at its centres' keyframes, shaped as their (M, K)."""
+    return np.broadcast_to(np.asarray(param_keyframe_values(group.core_radius), np.float64),
+                           centres.shape[:2])
+
+
+def _refuse_inside(name: str, clear: np.ndarray, body: str, theorem: str, what: str) -> None:
+    """Refuse flow group ``name`` when a core reaches into the deflecting ``body``: ``clear``
+    (M, K), m, is each keyframe's distance from the core's edge to the body's surface."""
+    if np.any(clear < 0):
+        m, k = (int(i) for i in np.argwhere(clear < 0)[0])
+        raise ValueError(
+            f"flow.{name}.centre[{k}] (keyframe {m}) is within its core radius of the "
+            f"deflecting {body} or inside it: the {theorem} needs the {what} and its core "
+            f"outside the {body}")
+
+
 class SphereDeflected(AbstractField):
     """A flow with its images in a sphere (Weiss's sphere theorem, for what it covers):
     v . n = 0 on the sphere's surface, the flow unchanged far away.
@@ -374,15 +391,8 @@ class SphereDeflected(AbstractField):
             if not isinstance(group, PointSource):
                 continue
             c = np.asarray(param_keyframe_values(group.centre), np.float64)  # (M, K, 3)
-            rc = np.broadcast_to(np.asarray(param_keyframe_values(group.core_radius),
-                                            np.float64), c.shape[:2])
-            clear = np.linalg.norm(c - o, axis=-1) - rc - a
-            if np.any(clear < 0):
-                m, k = (int(i) for i in np.argwhere(clear < 0)[0])
-                raise ValueError(
-                    f"flow.{name}.centre[{k}] (keyframe {m}) is within its core radius of "
-                    "the deflecting sphere or inside it: the sphere theorem needs the "
-                    "source and its core outside the sphere")
+            _refuse_inside(name, np.linalg.norm(c - o, axis=-1) - _core_radii(group, c) - a,
+                           "sphere", "sphere theorem", "source")
 
     def velocity_terms(self, X: Components, t) -> Components:
         """The flow's terms plus its images' at points (X, Y, Z)."""
@@ -557,15 +567,8 @@ class CircleDeflected(AbstractField):
             c = np.asarray(param_keyframe_values(group.centre), np.float64)  # (M, K, 3)
             d = c - o
             rho = np.linalg.norm(d - (d @ e)[..., None] * e, axis=-1)
-            core = np.broadcast_to(np.asarray(param_keyframe_values(group.core_radius),
-                                              np.float64), rho.shape)
-            clear = rho - core - a
-            if np.any(clear < 0):
-                m, k = (int(i) for i in np.argwhere(clear < 0)[0])
-                raise ValueError(
-                    f"flow.{name}.centre[{k}] (keyframe {m}) is within its core radius of "
-                    "the deflecting cylinder or inside it: the circle theorem needs the "
-                    "line and its core outside the cylinder")
+            _refuse_inside(name, rho - _core_radii(group, c) - a, "cylinder", "circle theorem",
+                           "line")
 
     def _frame(self):
         from .._numerics import perpendicular_frame
